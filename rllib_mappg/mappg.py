@@ -1,0 +1,433 @@
+"""MAPPG (Multi-agent Phasic Policy Gradient) and MAPPO: config and algorithm.
+
+MAPPG = MAPPO's policy phase (clipped surrogate, one centralised critic V(s) on the
+global state, decentralised GRU actors on local observations) plus, every
+``aux_interval`` iterations, an auxiliary phase that regresses each actor's
+auxiliary value head V_aux(s) onto the critic's return targets under a mirror-descent
+trust region (paper: ../shared/paper/MAPPG.txt, section IV).
+"""
+
+from __future__ import annotations
+
+import difflib
+import logging
+import time
+from typing import Any, Dict, Optional, Type
+
+import gymnasium as gym
+
+from ray.rllib.algorithms.algorithm import Algorithm
+from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
+from ray.rllib.utils.annotations import override
+from ray.rllib.utils.metrics import (
+    ALL_MODULES,
+    ENV_RUNNER_RESULTS,
+    LEARNER_RESULTS,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME,
+    NUM_MODULE_STEPS_TRAINED_LIFETIME,
+)
+
+from rllib_mappg.callbacks import TeamReturnCallback
+from rllib_mappg.schedules import MD_ANNEAL_MODES, md_step_size
+from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+from rllib_mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS, check_model_config
+
+logger = logging.getLogger(__name__)
+
+AUX_KL_MODES = ("mirror_descent", "ppg")
+SHARED_POLICY_ID = "shared_policy"
+#: Top-level key of MAPPG's own per-iteration figures in the result dict.
+MAPPG_RESULTS = "mappg"
+
+
+def map_to_shared_policy(agent_id, episode=None, **kwargs) -> str:
+    """Policy mapping for ``share_policy=True``: every agent uses one actor."""
+    return SHARED_POLICY_ID
+
+
+def map_agent_to_own_module(agent_id, episode=None, **kwargs) -> str:
+    """Policy mapping for ``share_policy=False``: one actor per agent, named after it."""
+    return str(agent_id)
+
+
+def _make_env(env: Any, env_config: Dict[str, Any]):
+    """One env instance from a registered name, a gymnasium id or a class."""
+    from ray.rllib.env.env_context import EnvContext
+    from ray.tune.registry import ENV_CREATOR, _global_registry
+
+    context = EnvContext(dict(env_config or {}), worker_index=0)
+    if isinstance(env, str):
+        if _global_registry.contains(ENV_CREATOR, env):
+            return _global_registry.get(ENV_CREATOR, env)(context)
+        raise ValueError(
+            f"Unknown env {env!r}: register it with ray.tune.registry.register_env, or "
+            "use one of this package's envs, 'mpe' or 'mamujoco'."
+        )
+    return env(context)
+
+
+class MAPPGConfig(AlgorithmConfig):
+    """Configuration of MAPPG (and, with ``use_aux_phase=False``, of MAPPO).
+
+    Policy phase (MAPPO; defaults from marlbenchmark/on-policy's MPE scripts):
+        lr (7e-4), gamma (0.99), lambda_ (0.95): Adam step size, discount, GAE lambda.
+        clip_param (0.2): PPO ratio clip epsilon.
+        vf_clip_param (0.2): value clipping range, in normalised-value units;
+            ``use_value_clip`` (True) switches it on.
+        use_huber (True), huber_delta (10.0): Huber instead of squared value error.
+        vf_loss_coeff (1.0): weight of the critic loss.
+        entropy_coeff (0.01): entropy bonus beta_S.
+        grad_clip (10.0): global-norm gradient clip per module (MAPPO max_grad_norm).
+        num_epochs (10), minibatch_size (None = whole batch, MAPPO num_mini_batch 1).
+        train_batch_size_per_learner (3200 env steps: MAPPO's 128 threads x 25 steps).
+        share_policy (True): one actor for all agents (MPE); False: one per agent
+            (MaMuJoCo). Ignored when ``multi_agent(policies=...)`` is set explicitly.
+
+    Auxiliary phase (paper IV.C):
+        use_aux_phase (True): False gives plain MAPPO from the same code.
+        aux_interval (4): K_aux, run the aux phase every K_aux training iterations
+            on all policy-phase data gathered since the previous aux phase.
+        aux_epochs (4): m, passes over that data for the actors' aux loss.
+        aux_minibatch_size (None = same as the policy phase's minibatch, or the
+            whole train batch): aux minibatch size in timesteps.
+        aux_critic_epochs (2): extra critic epochs on the same data; 0 gives NV.
+        aux_kl ("mirror_descent"): KL(pi_theta || pi_theta_k) weighted 1/t_k;
+            "ppg": beta_clone * KL(pi_old || pi_theta) (NMD; with NV: NA).
+        beta_clone (1.0): the fixed weight for ``aux_kl="ppg"`` (PPG's value).
+        md_t_start (1.0), md_t_end (0.1): t_k anneals from start to end ...
+        md_anneal_timesteps (10_000_000): ... over this many sampled env steps,
+        md_anneal ("linear"): or "exponential" or "constant".
+        aux_lr (None = lr): Adam step size used in the aux phase.
+    """
+
+    def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
+        super().__init__(algo_class=algo_class or MAPPG)
+        # RLlib base settings, MAPPO's values.
+        self.lr = 7e-4
+        self.gamma = 0.99
+        self.grad_clip = 10.0
+        self.grad_clip_by = "global_norm"
+        self.num_epochs = 10
+        self.minibatch_size = None
+        self.train_batch_size_per_learner = 3200
+        self.num_env_runners = 1
+        self.num_envs_per_env_runner = 8
+        self.callbacks_class = TeamReturnCallback
+        self._model_config = {}
+        # Policy phase.
+        self.lambda_ = 0.95
+        self.clip_param = 0.2
+        self.vf_clip_param = 0.2
+        self.use_value_clip = True
+        self.use_huber = True
+        self.huber_delta = 10.0
+        self.vf_loss_coeff = 1.0
+        self.entropy_coeff = 0.01
+        self.share_policy = True
+        # Auxiliary phase.
+        self.use_aux_phase = True
+        self.aux_interval = 4
+        self.aux_epochs = 4
+        self.aux_minibatch_size = None
+        self.aux_critic_epochs = 2
+        self.aux_kl = "mirror_descent"
+        self.beta_clone = 1.0
+        self.md_t_start = 1.0
+        self.md_t_end = 0.1
+        self.md_anneal_timesteps = 10_000_000
+        self.md_anneal = "linear"
+        self.aux_lr = None
+
+    @override(AlgorithmConfig)
+    def training(
+        self,
+        *,
+        lambda_: float = NotProvided,
+        clip_param: float = NotProvided,
+        vf_clip_param: float = NotProvided,
+        use_value_clip: bool = NotProvided,
+        use_huber: bool = NotProvided,
+        huber_delta: float = NotProvided,
+        vf_loss_coeff: float = NotProvided,
+        entropy_coeff: float = NotProvided,
+        share_policy: bool = NotProvided,
+        use_aux_phase: bool = NotProvided,
+        aux_interval: int = NotProvided,
+        aux_epochs: int = NotProvided,
+        aux_minibatch_size: Optional[int] = NotProvided,
+        aux_critic_epochs: int = NotProvided,
+        aux_kl: str = NotProvided,
+        beta_clone: float = NotProvided,
+        md_t_start: float = NotProvided,
+        md_t_end: float = NotProvided,
+        md_anneal_timesteps: int = NotProvided,
+        md_anneal: str = NotProvided,
+        aux_lr: Optional[float] = NotProvided,
+        **kwargs,
+    ) -> "MAPPGConfig":
+        """Sets MAPPG's training options (see the class docstring for each one)."""
+        super().training(**kwargs)
+        for key, value in dict(locals()).items():
+            if key not in ("self", "kwargs", "__class__") and value is not NotProvided:
+                setattr(self, key, value)
+        return self
+
+    @override(AlgorithmConfig)
+    def get_default_rl_module_spec(self) -> RLModuleSpec:
+        from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
+
+        return RLModuleSpec(module_class=MAPPGActorTorchRLModule)
+
+    @override(AlgorithmConfig)
+    def get_default_learner_class(self):
+        from rllib_mappg.torch.mappg_torch_learner import MAPPGTorchLearner
+
+        return MAPPGTorchLearner
+
+    @property
+    @override(AlgorithmConfig)
+    def _model_config_auto_includes(self) -> Dict[str, Any]:
+        # RLlib's connectors read max_seq_len from every module's model_config.
+        return super()._model_config_auto_includes | ACTOR_DEFAULTS | CRITIC_DEFAULTS
+
+    @override(AlgorithmConfig)
+    def get_multi_rl_module_spec(self, *, env=None, spaces=None, inference_only=False,
+                                 **kwargs) -> MultiRLModuleSpec:
+        spec = super().get_multi_rl_module_spec(
+            env=env, spaces=spaces, inference_only=inference_only, **kwargs
+        )
+        # The critic is learner-only: env runners (inference_only) never build it.
+        if not inference_only and CRITIC_MODULE_ID not in spec.rl_module_specs:
+            from rllib_mappg.torch.centralised_critic_torch_rl_module import (
+                CentralisedCriticTorchRLModule,
+            )
+
+            actor_spec = next(iter(spec.rl_module_specs.values()))
+            state_space = actor_spec.observation_space["state"]
+            spec.add_modules({
+                CRITIC_MODULE_ID: RLModuleSpec(
+                    module_class=CentralisedCriticTorchRLModule,
+                    observation_space=state_space,
+                    action_space=actor_spec.action_space,
+                    model_config=self.model_config,
+                    learner_only=True,
+                )
+            })
+        return spec
+
+    @property
+    def aux_phase_minibatch_size(self) -> int:
+        """Aux minibatch size in timesteps, with the documented default resolved."""
+        return int(
+            self.aux_minibatch_size
+            or self.minibatch_size
+            or self.train_batch_size_per_learner
+            or self.train_batch_size
+        )
+
+    def md_beta(self, env_steps: float) -> float:
+        """The aux phase's KL weight after ``env_steps``: 1/t_k, or beta_clone for ppg."""
+        if self.aux_kl == "ppg":
+            return float(self.beta_clone)
+        return 1.0 / md_step_size(
+            env_steps,
+            t_start=self.md_t_start,
+            t_end=self.md_t_end,
+            anneal_timesteps=self.md_anneal_timesteps,
+            mode=self.md_anneal,
+        )
+
+    @override(AlgorithmConfig)
+    def validate(self) -> None:
+        self._check_unknown_keys()
+        self._check_mappg_options()
+        check_model_config(self._model_config if isinstance(self._model_config, dict) else {})
+        if not self.is_multi_agent and self.env is not None:
+            self._set_policies_from_env()
+        super().validate()
+
+    def _check_unknown_keys(self) -> None:
+        # AlgorithmConfig.update_from_dict() sets any key it is given, so a typo in a
+        # YAML file or a Tune param_space would otherwise be silently ignored.
+        # "class" is set by AlgorithmConfig.from_state().
+        known = set(vars(type(self)())) | {"class"}
+        unknown = sorted(k for k in vars(self) if k not in known and not k.startswith("_"))
+        if unknown:
+            hints = []
+            for key in unknown:
+                close = difflib.get_close_matches(key, sorted(known), n=1)
+                hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+            raise ValueError(
+                f"Unknown {type(self).__name__} config key(s): {', '.join(hints)}. "
+                "See README.md's options table or MAPPGConfig's docstring."
+            )
+
+    def _check_mappg_options(self) -> None:
+        def bad(msg: str) -> None:
+            raise ValueError(f"Invalid MAPPG config: {msg}")
+
+        if int(self.aux_interval) < 1:
+            bad(f"aux_interval (K_aux) must be >= 1, got {self.aux_interval}.")
+        for key in ("aux_epochs", "aux_critic_epochs"):
+            if int(getattr(self, key)) < 0:
+                bad(f"{key} must be >= 0, got {getattr(self, key)}.")
+        if self.aux_kl not in AUX_KL_MODES:
+            bad(f"aux_kl must be one of {AUX_KL_MODES}, got {self.aux_kl!r}.")
+        if self.md_anneal not in MD_ANNEAL_MODES:
+            bad(f"md_anneal must be one of {MD_ANNEAL_MODES}, got {self.md_anneal!r}.")
+        if not self.md_t_end > 0:
+            bad(f"md_t_end must be > 0 (the KL weight is 1/t_k), got {self.md_t_end}.")
+        if self.md_t_end > self.md_t_start:
+            bad(
+                f"md_t_end ({self.md_t_end}) must be <= md_t_start ({self.md_t_start}): "
+                "t_k anneals downwards."
+            )
+        if self.beta_clone < 0:
+            bad(f"beta_clone must be >= 0, got {self.beta_clone}.")
+        if self.aux_minibatch_size is not None and int(self.aux_minibatch_size) < 1:
+            bad(f"aux_minibatch_size must be >= 1 or None, got {self.aux_minibatch_size}.")
+        if self.num_learners > 1:
+            bad(
+                "num_learners > 1 is not supported yet (the aux phase steps each "
+                "learner's optimizers without a cross-learner all-reduce); use 0 or 1."
+            )
+
+    def _set_policies_from_env(self) -> None:
+        """Derive one shared actor or one actor per agent from the env's agents."""
+        env = _make_env(self.env, self.env_config)
+        try:
+            agents = list(env.possible_agents)
+            obs_spaces = {a: env.get_observation_space(a) for a in agents}
+            act_spaces = {a: env.get_action_space(a) for a in agents}
+        finally:
+            env.close()
+        for aid, space in obs_spaces.items():
+            if not (isinstance(space, gym.spaces.Dict) and {"obs", "state"} <= set(space.spaces)):
+                raise ValueError(
+                    f"MAPPG needs every agent's observation to be Dict(obs=..., state=...) "
+                    f"carrying the env's global state; agent {aid!r} of env {self.env!r} "
+                    f"has {space}. Use the 'mpe'/'mamujoco' envs or wrap yours in "
+                    "rllib_mappg.envs.GlobalStateMultiAgentEnv."
+                )
+        if self.share_policy:
+            first = agents[0]
+            for aid in agents[1:]:
+                if act_spaces[aid] != act_spaces[first]:
+                    raise ValueError(
+                        f"share_policy=True needs identical action spaces, but {first!r} "
+                        f"has {act_spaces[first]} and {aid!r} has {act_spaces[aid]}. Set "
+                        "share_policy: False."
+                    )
+                if obs_spaces[aid] != obs_spaces[first]:
+                    raise ValueError(
+                        f"share_policy=True needs identical observation spaces, but "
+                        f"{first!r} has {obs_spaces[first]['obs']} and {aid!r} has "
+                        f"{obs_spaces[aid]['obs']}. Set env_config pad_observations: True "
+                        "and agent_id_in_obs: True (MAPPO's rule), or share_policy: False."
+                    )
+            self.multi_agent(policies={SHARED_POLICY_ID}, policy_mapping_fn=map_to_shared_policy)
+        else:
+            self.multi_agent(policies=set(agents), policy_mapping_fn=map_agent_to_own_module)
+
+
+class MAPPOConfig(MAPPGConfig):
+    """MAPPGConfig with the auxiliary phase off: plain MAPPO from the same code."""
+
+    def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
+        super().__init__(algo_class=algo_class or MAPPO)
+        self.use_aux_phase = False
+
+
+class MAPPG(Algorithm):
+    """MAPPG on RLlib's new API stack.
+
+    ``training_step``: sample episodes with the multi-agent env runners, run the
+    MAPPO policy phase through ``LearnerGroup.update``, and every ``aux_interval``
+    iterations the auxiliary phase through ``MAPPGTorchLearner.run_aux_phase``;
+    then sync the actor weights to the env runners (the critic stays on the
+    learner). Per-iteration figures land in ``result["mappg"]``; aux losses per
+    module in ``result["learners"][<module>]``.
+    """
+
+    @classmethod
+    @override(Algorithm)
+    def get_default_config(cls) -> MAPPGConfig:
+        return MAPPGConfig()
+
+    @override(Algorithm)
+    def training_step(self) -> None:
+        cfg = self.config
+        t0 = time.perf_counter()
+        episodes, env_runner_results = synchronous_parallel_sample(
+            worker_set=self.env_runner_group,
+            max_env_steps=cfg.total_train_batch_size,
+            sample_timeout_s=cfg.sample_timeout_s,
+            _uses_new_env_runners=True,
+            _return_metrics=True,
+        )
+        if not episodes:
+            return
+        self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
+        t1 = time.perf_counter()
+
+        env_steps = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME))
+        learner_results = self.learner_group.update(
+            episodes=episodes,
+            timesteps={
+                NUM_ENV_STEPS_SAMPLED_LIFETIME: env_steps,
+                NUM_MODULE_STEPS_TRAINED_LIFETIME: self.metrics.peek(
+                    (LEARNER_RESULTS, ALL_MODULES, NUM_MODULE_STEPS_TRAINED_LIFETIME),
+                    default=0,
+                ),
+            },
+            num_epochs=cfg.num_epochs,
+            minibatch_size=cfg.minibatch_size,
+            shuffle_batch_per_epoch=cfg.shuffle_batch_per_epoch,
+        )
+        self.metrics.aggregate(learner_results, key=LEARNER_RESULTS)
+        t2 = time.perf_counter()
+
+        # training_iteration counts completed iterations, so this one is number +1.
+        aux_due = cfg.use_aux_phase and (self.training_iteration + 1) % cfg.aux_interval == 0
+        md_beta = cfg.md_beta(env_steps)
+        if aux_due:
+            aux_results = self.learner_group.foreach_learner(
+                lambda learner, beta=md_beta: learner.run_aux_phase(kl_coeff=beta)
+            )
+            # One learner (num_learners <= 1, see validate()): log its phase means.
+            phase_means = [r.get() for r in aux_results][0]
+            for module_id, values in phase_means.items():
+                for key, value in values.items():
+                    self.metrics.log_value((LEARNER_RESULTS, module_id, key), value, window=1)
+        t3 = time.perf_counter()
+
+        modules_to_update = set(learner_results[0].keys()) - {ALL_MODULES, CRITIC_MODULE_ID}
+        self.env_runner_group.sync_weights(
+            from_worker_or_learner_group=self.learner_group,
+            policies=modules_to_update,
+            inference_only=True,
+        )
+        t4 = time.perf_counter()
+        figures = {
+            "aux_phase_ran": float(aux_due),
+            "md_beta": md_beta,
+            "sample_time_s": t1 - t0,
+            "policy_phase_time_s": t2 - t1,
+            "aux_phase_time_s": t3 - t2,
+            "sync_weights_time_s": t4 - t3,
+            "env_steps_per_s": (cfg.total_train_batch_size / (t4 - t0)) if t4 > t0 else 0.0,
+        }
+        for key, value in figures.items():
+            self.metrics.log_value((MAPPG_RESULTS, key), value, window=1)
+
+
+class MAPPO(MAPPG):
+    """MAPPO: MAPPG's policy phase alone (``use_aux_phase=False``)."""
+
+    @classmethod
+    @override(Algorithm)
+    def get_default_config(cls) -> MAPPOConfig:
+        return MAPPOConfig()

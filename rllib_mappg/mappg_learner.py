@@ -1,0 +1,99 @@
+"""Framework-independent part of MAPPG's learner: connectors and the aux-phase buffer."""
+
+from __future__ import annotations
+
+import abc
+from typing import Any, Dict, List
+
+import tree
+
+from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.learner.learner import Learner
+from ray.rllib.evaluation.postprocessing import Postprocessing
+from ray.rllib.utils.annotations import override
+
+from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
+from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+
+#: Columns of each policy-phase train batch kept for the aux phase.
+AUX_COLUMNS = (
+    Columns.OBS,
+    Columns.STATE_IN,
+    Columns.LOSS_MASK,
+    Postprocessing.VALUE_TARGETS,
+)
+
+
+class MAPPGLearner(Learner, abc.ABC):
+    """Learner with a centralised-critic GAE pipeline and an aux-phase data buffer.
+
+    Every policy-phase train batch (after the learner connector, so with value
+    targets, zero-padded sequences and GRU states at chunk starts) is kept until
+    the next aux phase, which trains on all of them and then drops them. The
+    buffer is not checkpointed: a run restored mid-cycle runs its next aux phase
+    on the iterations sampled after the restore.
+    """
+
+    @override(Learner)
+    def build(self) -> None:
+        super().build()
+        self._aux_buffer: Dict[str, List[Dict[str, Any]]] = {}
+        if (
+            self._learner_connector is not None
+            and self.config.add_default_connectors_to_learner_pipeline
+        ):
+            # As in PPOLearner: elongate episodes by one step so the bootstrap value
+            # comes out of the same critic pass, and compute GAE last.
+            self._learner_connector.prepend(AddOneTsToEpisodesAndTruncate())
+            self._learner_connector.append(
+                CentralisedCriticGAE(gamma=self.config.gamma, lambda_=self.config.lambda_)
+            )
+
+    @classmethod
+    @override(Learner)
+    def rl_module_required_apis(cls) -> list[type]:
+        # The actors need no value function: the critic is a module of its own.
+        return []
+
+    @override(Learner)
+    def _make_batch_if_necessary(self, training_data):
+        # The one place where the finished train batch of an update() is visible
+        # before minibatching: keep what the aux phase needs. (Re-running the
+        # connector later is not an option: it mutates the episodes.)
+        batch = super()._make_batch_if_necessary(training_data)
+        if self.config.use_aux_phase and batch is not None:
+            for module_id, module_batch in batch.policy_batches.items():
+                if module_id == CRITIC_MODULE_ID or len(module_batch) == 0:
+                    continue
+                kept = {
+                    col: tree.map_structure(lambda x: x, module_batch[col])
+                    for col in AUX_COLUMNS
+                    if col in module_batch
+                }
+                self._aux_buffer.setdefault(module_id, []).append(kept)
+        return batch
+
+    def aux_buffer_size(self) -> Dict[str, int]:
+        """Number of buffered sequences (rows of the padded batch) per module."""
+        return {
+            mid: sum(int(chunk[Columns.LOSS_MASK].shape[0]) for chunk in chunks)
+            for mid, chunks in self._aux_buffer.items()
+        }
+
+    def clear_aux_buffer(self) -> None:
+        self._aux_buffer = {}
+
+    @abc.abstractmethod
+    def run_aux_phase(self, *, kl_coeff: float) -> Dict[str, Dict[str, float]]:
+        """Runs one auxiliary phase on the buffered data and clears the buffer.
+
+        Args:
+            kl_coeff: weight of the KL term: 1/t_k for mirror descent, beta_clone
+                for ``aux_kl="ppg"``.
+
+        Returns:
+            Phase means per module: ``aux_value_loss``, ``aux_kl``, ``aux_loss``
+            for actors, ``aux_critic_loss`` for the critic, and ``md_beta``,
+            ``aux_num_sequences`` under ``ALL_MODULES``.
+        """

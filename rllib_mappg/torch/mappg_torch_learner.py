@@ -1,0 +1,264 @@
+"""Torch learner of MAPPG: MAPPO policy-phase losses and the auxiliary phase."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from typing import Any, Dict, Iterator, Optional, Tuple
+
+import torch
+import tree
+
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.learner.torch.torch_learner import TorchLearner
+from ray.rllib.evaluation.postprocessing import Postprocessing
+from ray.rllib.utils.annotations import override
+from ray.rllib.utils.metrics import ALL_MODULES
+from ray.rllib.utils.typing import ModuleID
+
+from rllib_mappg.mappg_learner import MAPPGLearner
+from rllib_mappg.torch.centralised_critic_torch_rl_module import (
+    CRITIC_MODULE_ID,
+    ValueNorm,
+)
+from rllib_mappg.torch.mappg_torch_rl_module import AUX_VALUES
+
+
+def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``x`` over ``mask``; 0 for an all-masked batch instead of 0/0 = NaN.
+
+    RLlib turns the bootstrap step of an episode whose length is a multiple of
+    max_seq_len into a chunk of its own with nothing unmasked in it.
+    """
+    mask = mask.to(x.dtype)
+    return (x * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+def value_error_loss(err: torch.Tensor, use_huber: bool, huber_delta: float) -> torch.Tensor:
+    """MAPPO's element-wise value loss: Huber(delta), or err^2 / 2."""
+    if use_huber:
+        abs_err = err.abs()
+        quadratic = (abs_err <= huber_delta).to(err.dtype)
+        return quadratic * err**2 / 2 + (1 - quadratic) * huber_delta * (abs_err - huber_delta / 2)
+    return err**2 / 2
+
+
+def aux_policy_loss(
+    module,
+    batch: Dict[str, Any],
+    old_dist_inputs: torch.Tensor,
+    value_norm: ValueNorm,
+    *,
+    kl_coeff: float,
+    aux_kl: str,
+) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The actor's aux-phase loss (paper eq. 6, observation-based KL as in IV.C).
+
+    ``mirror_descent``: mean (V_aux(s) - R)^2 + kl_coeff * KL(pi_theta || pi_theta_k);
+    ``ppg``:            mean (V_aux(s) - R)^2 + kl_coeff * KL(pi_old || pi_theta) (eq. 3),
+    with R the critic's value targets in ValueNorm's normalised scale (the scale
+    the critic regresses on), means over unmasked steps.
+
+    Returns (total loss, value term, mean KL).
+    """
+    mask = batch[Columns.LOSS_MASK]
+    out = module.compute_aux_outputs(batch)
+    target = value_norm.normalize(batch[Postprocessing.VALUE_TARGETS])
+    value_loss = masked_mean((out[AUX_VALUES] - target) ** 2, mask)
+    dist_cls = module.get_train_action_dist_cls()
+    new = dist_cls.from_logits(out[Columns.ACTION_DIST_INPUTS])
+    old = dist_cls.from_logits(old_dist_inputs)
+    kl = new.kl(old) if aux_kl == "mirror_descent" else old.kl(new)
+    kl = masked_mean(kl, mask)
+    return value_loss + kl_coeff * kl, value_loss, kl
+
+
+def _take(batch: Dict[str, Any], idx: torch.Tensor) -> Dict[str, Any]:
+    return tree.map_structure(lambda x: x[idx], batch)
+
+
+class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
+    """Policy phase: per actor module the clipped surrogate and entropy bonus; one
+    critic loss pooled over every actor module's batch (all agents' steps score
+    the same V(s)). Aux phase: :meth:`run_aux_phase`."""
+
+    def _check_finite(self, value: torch.Tensor, what: str, module_id: ModuleID) -> None:
+        if not torch.isfinite(value):
+            raise FloatingPointError(
+                f"MAPPG: the {what} of module {module_id!r} is {value.item()}. Nothing "
+                "was applied from this minibatch; checkpoints already written are "
+                "intact. Lower lr (or aux_lr), check the env's rewards and "
+                "observations for NaN/inf, or keep grad_clip set."
+            )
+
+    @override(TorchLearner)
+    def compute_losses(self, *, fwd_out: Dict[str, Any], batch: Dict[str, Any]) -> Dict[str, Any]:
+        cfg = self.config
+        critic = self.module[CRITIC_MODULE_ID].unwrapped()
+        actor_ids = [mid for mid in fwd_out if mid != CRITIC_MODULE_ID]
+        # MAPPO updates ValueNorm with every minibatch's targets, then trains on
+        # the targets normalised by the updated statistics.
+        critic.value_norm.update(torch.cat([
+            batch[mid][Postprocessing.VALUE_TARGETS][batch[mid][Columns.LOSS_MASK]]
+            for mid in actor_ids
+        ]))
+        losses: Dict[str, torch.Tensor] = {}
+        vf_sum = torch.zeros(())
+        vf_count = torch.zeros(())
+        for mid in actor_ids:
+            module_batch = batch[mid]
+            module = self.module[mid].unwrapped()
+            mask = module_batch[Columns.LOSS_MASK]
+            dist = module.get_train_action_dist_cls().from_logits(
+                fwd_out[mid][Columns.ACTION_DIST_INPUTS]
+            )
+            logp = dist.logp(module_batch[Columns.ACTIONS])
+            ratio = torch.exp(logp - module_batch[Columns.ACTION_LOGP])
+            adv = module_batch[Postprocessing.ADVANTAGES]
+            surrogate = torch.min(
+                ratio * adv, torch.clamp(ratio, 1 - cfg.clip_param, 1 + cfg.clip_param) * adv
+            )
+            policy_loss = -masked_mean(surrogate, mask)
+            entropy = masked_mean(dist.entropy(), mask)
+            losses[mid] = policy_loss - cfg.entropy_coeff * entropy
+            self._check_finite(losses[mid], "policy-phase loss", mid)
+
+            values = critic.values_from_state(module_batch[Columns.OBS]["state"])
+            target = critic.value_norm.normalize(module_batch[Postprocessing.VALUE_TARGETS])
+            err = value_error_loss(target - values, cfg.use_huber, cfg.huber_delta)
+            if cfg.use_value_clip:
+                old = module_batch[Columns.VF_PREDS]
+                clipped = old + torch.clamp(values - old, -cfg.vf_clip_param, cfg.vf_clip_param)
+                err = torch.max(err, value_error_loss(target - clipped, cfg.use_huber, cfg.huber_delta))
+            maskf = mask.to(err.dtype)
+            vf_sum = vf_sum + (err * maskf).sum()
+            vf_count = vf_count + maskf.sum()
+            with torch.no_grad():
+                clip_frac = masked_mean(((ratio - 1).abs() > cfg.clip_param).float(), mask)
+                approx_kl = masked_mean((ratio - 1) - torch.log(ratio), mask)
+            self.metrics.log_dict(
+                {
+                    "policy_loss": policy_loss.detach(),
+                    "entropy": entropy.detach(),
+                    "clip_fraction": clip_frac,
+                    "approx_kl": approx_kl,
+                },
+                key=mid,
+                window=1,
+            )
+        vf_loss = vf_sum / vf_count.clamp(min=1.0)
+        self._check_finite(vf_loss, "critic loss", CRITIC_MODULE_ID)
+        losses[CRITIC_MODULE_ID] = cfg.vf_loss_coeff * vf_loss
+        self.metrics.log_value((CRITIC_MODULE_ID, "vf_loss"), vf_loss.detach(), window=1)
+        return losses
+
+    @override(TorchLearner)
+    def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
+        # compute_losses above handles every module, because the critic's loss
+        # spans all actor modules' batches.
+        raise NotImplementedError("MAPPGTorchLearner computes all losses in compute_losses().")
+
+    def _gradient_step(self, losses: Dict[str, torch.Tensor]) -> None:
+        grads = self.compute_gradients(losses)
+        grads = {ref: g for ref, g in grads.items() if g is not None}
+        self.apply_gradients(self.postprocess_gradients(grads))
+
+    @contextlib.contextmanager
+    def _aux_learning_rate(self, module_ids) -> Iterator[None]:
+        aux_lr = self.config.aux_lr
+        if aux_lr is None:
+            yield
+            return
+        saved = []
+        for mid in module_ids:
+            for _, optim in self.get_optimizers_for_module(mid):
+                saved.append((optim, self._get_optimizer_lr(optim)))
+                self._set_optimizer_lr(optim, aux_lr)
+        try:
+            yield
+        finally:
+            for optim, lr in saved:
+                self._set_optimizer_lr(optim, lr)
+
+    def _minibatch_splits(self, data: Dict[str, Dict[str, Any]]) -> Dict[str, tuple]:
+        """The same number of random sequence minibatches for every module."""
+        rows = {mid: d[Columns.LOSS_MASK].shape[0] for mid, d in data.items()}
+        steps = sum(n * d[Columns.LOSS_MASK].shape[1] for (mid, n), d in zip(rows.items(), data.values()))
+        num = max(1, math.ceil(steps / self.config.aux_phase_minibatch_size))
+        return {mid: torch.randperm(n).tensor_split(num) for mid, n in rows.items()}, num
+
+    def run_aux_phase(self, *, kl_coeff: float) -> Dict[str, Dict[str, float]]:
+        cfg = self.config
+        data = {
+            mid: tree.map_structure(lambda *xs: torch.cat(xs, dim=0), *chunks)
+            for mid, chunks in self._aux_buffer.items()
+            if mid in self.module
+        }
+        self.clear_aux_buffer()
+        if not data:
+            return {}
+        critic = self.module[CRITIC_MODULE_ID].unwrapped()
+        actors = {mid: self.module[mid].unwrapped() for mid in data}
+        # pi_theta_k: the policy at the start of the phase, fixed for all m steps.
+        with torch.no_grad():
+            old_dist_inputs = {
+                mid: actors[mid].compute_aux_outputs(d)[Columns.ACTION_DIST_INPUTS]
+                for mid, d in data.items()
+            }
+        sums: Dict[Tuple[str, str], float] = {}
+        counts: Dict[Tuple[str, str], int] = {}
+
+        def record(mid: str, key: str, value: torch.Tensor) -> None:
+            sums[(mid, key)] = sums.get((mid, key), 0.0) + float(value.detach())
+            counts[(mid, key)] = counts.get((mid, key), 0) + 1
+
+        with self._aux_learning_rate(list(data)):
+            for _ in range(int(cfg.aux_epochs)):
+                splits, num = self._minibatch_splits(data)
+                for j in range(num):
+                    losses = {}
+                    for mid, d in data.items():
+                        idx = splits[mid][j]
+                        if len(idx) == 0:
+                            continue
+                        loss, v_loss, kl = aux_policy_loss(
+                            actors[mid], _take(d, idx), old_dist_inputs[mid][idx],
+                            critic.value_norm, kl_coeff=kl_coeff, aux_kl=cfg.aux_kl,
+                        )
+                        self._check_finite(loss, "aux-phase loss", mid)
+                        losses[mid] = loss
+                        record(mid, "aux_value_loss", v_loss)
+                        record(mid, "aux_kl", kl)
+                        record(mid, "aux_loss", loss)
+                    if losses:
+                        self._gradient_step(losses)
+
+        for _ in range(int(cfg.aux_critic_epochs)):
+            splits, num = self._minibatch_splits(data)
+            for j in range(num):
+                err_sum = torch.zeros(())
+                count = torch.zeros(())
+                for mid, d in data.items():
+                    idx = splits[mid][j]
+                    if len(idx) == 0:
+                        continue
+                    mb = _take(d, idx)
+                    mask = mb[Columns.LOSS_MASK].float()
+                    target = critic.value_norm.normalize(mb[Postprocessing.VALUE_TARGETS])
+                    values = critic.values_from_state(mb[Columns.OBS]["state"])
+                    err = value_error_loss(target - values, cfg.use_huber, cfg.huber_delta)
+                    err_sum = err_sum + (err * mask).sum()
+                    count = count + mask.sum()
+                critic_loss = err_sum / count.clamp(min=1.0)
+                self._check_finite(critic_loss, "aux-phase critic loss", CRITIC_MODULE_ID)
+                self._gradient_step({CRITIC_MODULE_ID: cfg.vf_loss_coeff * critic_loss})
+                record(CRITIC_MODULE_ID, "aux_critic_loss", critic_loss)
+
+        results: Dict[str, Dict[str, float]] = {}
+        for (mid, key), total in sums.items():
+            results.setdefault(mid, {})[key] = total / counts[(mid, key)]
+        results[ALL_MODULES] = {
+            "md_beta": float(kl_coeff),
+            "aux_num_sequences": float(sum(d[Columns.LOSS_MASK].shape[0] for d in data.values())),
+        }
+        return results

@@ -1,0 +1,159 @@
+"""Decentralised MAPPG actor: observation and global-state input layers, a shared
+MLP + GRU trunk, a policy head and an auxiliary value head (paper IV.A, Fig. 1)."""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Tuple
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.distribution.torch.torch_distribution import (
+    TorchCategorical,
+    TorchDiagGaussian,
+)
+from ray.rllib.core.rl_module.torch import TorchRLModule
+from ray.rllib.utils.annotations import override
+
+from rllib_mappg.torch.model_config import actor_model_config
+
+# Columns the aux phase adds to its own forward pass output.
+AUX_VALUES = "aux_values"
+
+
+def _mlp(in_size: int, sizes: list[int]) -> Tuple[nn.Sequential, int]:
+    layers: list[nn.Module] = []
+    for size in sizes:
+        layers += [nn.Linear(in_size, size), nn.ReLU()]
+        in_size = size
+    return nn.Sequential(*layers), in_size
+
+
+def _input_layer(in_size: int, out_size: int, feature_norm: bool) -> nn.Sequential:
+    # MAPPO's `use_feature_normalization`: a LayerNorm on the raw input keeps
+    # unnormalised MuJoCo observations (velocities of order 10) from saturating
+    # the first layer; the observation and the state branch get their own.
+    layers: list[nn.Module] = [nn.LayerNorm(in_size)] if feature_norm else []
+    layers += [nn.Linear(in_size, out_size), nn.ReLU()]
+    return nn.Sequential(*layers)
+
+
+class MAPPGActorTorchRLModule(TorchRLModule):
+    """One agent's (or one group of parameter-sharing agents') policy network.
+
+    Observation space: ``Dict({"obs": Box(o_dim), "state": Box(s_dim)})`` as produced
+    by the package's env adapters. Action space: ``Discrete`` (Categorical policy) or
+    ``Box`` (diagonal Gaussian with a state-independent, learned log-std).
+
+    Acting (``forward_inference``/``forward_exploration``) and the policy phase read
+    ``obs["obs"]`` only, so execution stays decentralised. The state branch is used
+    only by :meth:`compute_aux_outputs` in the auxiliary phase, where the state
+    features run through the same trunk and GRU, starting from the agent's own GRU
+    hidden state of the previous step (paper IV.A).
+
+    ``model_config`` keys (defaults in ``rllib_mappg.torch.model_config``):
+        input_size (64): width of the observation and the state input layers.
+        hidden (``[64, 64]``): shared trunk MLP widths, ReLU (paper footnote 1).
+        gru_hidden (64): GRU hidden size.
+        max_seq_len (10): BPTT chunk length in steps (MAPPO's data_chunk_length).
+        feature_norm (True): LayerNorm on each raw input.
+        log_std_init (-0.5): initial log standard deviation for Box actions.
+    """
+
+    @override(TorchRLModule)
+    def setup(self) -> None:
+        cfg = actor_model_config(self.model_config)
+        if not isinstance(self.observation_space, gym.spaces.Dict) or not {
+            "obs",
+            "state",
+        } <= set(self.observation_space.spaces):
+            raise ValueError(
+                "MAPPG's actor needs observations of the form "
+                "Dict({'obs': <local observation>, 'state': <global state>}); got "
+                f"{self.observation_space}. Use the package's 'mpe' or 'mamujoco' envs, "
+                "or wrap your env in rllib_mappg.envs.GlobalStateMultiAgentEnv."
+            )
+        obs_dim = int(np.prod(self.observation_space["obs"].shape))
+        state_dim = int(np.prod(self.observation_space["state"].shape))
+        self._obs_in = _input_layer(obs_dim, cfg["input_size"], cfg["feature_norm"])
+        self._state_in = _input_layer(state_dim, cfg["input_size"], cfg["feature_norm"])
+        self._trunk, trunk_out = _mlp(cfg["input_size"], cfg["hidden"])
+        self._gru_hidden = cfg["gru_hidden"]
+        self._gru = nn.GRU(trunk_out, self._gru_hidden, batch_first=True)
+
+        if isinstance(self.action_space, gym.spaces.Discrete):
+            self._pi_head = nn.Linear(self._gru_hidden, int(self.action_space.n))
+            self._log_std = None
+            self.action_dist_cls = TorchCategorical
+        elif isinstance(self.action_space, gym.spaces.Box):
+            act_dim = int(np.prod(self.action_space.shape))
+            self._pi_head = nn.Linear(self._gru_hidden, act_dim)
+            self._log_std = nn.Parameter(torch.full((act_dim,), cfg["log_std_init"]))
+            self.action_dist_cls = TorchDiagGaussian
+        else:
+            raise ValueError(
+                f"MAPPG supports Discrete and Box action spaces, got {self.action_space}."
+            )
+        # Small output gain keeps the initial policy close to uniform / zero-mean, as
+        # MAPPO's orthogonal init with gain 0.01 does.
+        nn.init.orthogonal_(self._pi_head.weight, gain=0.01)
+        nn.init.zeros_(self._pi_head.bias)
+        self._aux_value_head = nn.Linear(self._gru_hidden, 1)
+
+    @override(TorchRLModule)
+    def get_initial_state(self) -> Dict[str, np.ndarray]:
+        return {"h": np.zeros((self._gru_hidden,), dtype=np.float32)}
+
+    def _dist_inputs(self, features: torch.Tensor) -> torch.Tensor:
+        out = self._pi_head(features)
+        if self._log_std is None:
+            return out
+        return torch.cat([out, self._log_std.expand_as(out)], dim=-1)
+
+    def _obs_sequence(
+        self, batch: Dict[str, Any]
+    ) -> Tuple[torch.Tensor, torch.Tensor]:
+        """GRU outputs [B, T, H] of the observation branch and the final hidden state."""
+        obs = batch[Columns.OBS]["obs"]
+        h0 = batch[Columns.STATE_IN]["h"].unsqueeze(0)
+        x = self._trunk(self._obs_in(obs))
+        out, h_last = self._gru(x, h0)
+        return out, h_last.squeeze(0)
+
+    @override(TorchRLModule)
+    def _forward(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+        out, h_last = self._obs_sequence(batch)
+        return {
+            Columns.ACTION_DIST_INPUTS: self._dist_inputs(out),
+            Columns.STATE_OUT: {"h": h_last},
+        }
+
+    def compute_aux_outputs(self, batch: Dict[str, Any]) -> Dict[str, torch.Tensor]:
+        """Policy inputs from the observation branch and V_aux from the state branch.
+
+        For each step t the state features go through the trunk and one GRU step
+        from h_{t-1}, the hidden state the agent itself had from its own
+        observations (``STATE_IN`` at the chunk start, then the observation
+        branch's outputs), so the value target shapes the same recurrent features
+        the policy acts on.
+
+        Returns ``ACTION_DIST_INPUTS`` [B, T, d] and ``AUX_VALUES`` [B, T].
+        """
+        obs_out, _ = self._obs_sequence(batch)
+        h_prev = torch.cat(
+            [batch[Columns.STATE_IN]["h"].unsqueeze(1), obs_out[:, :-1]], dim=1
+        )
+        B, T, H = h_prev.shape
+        x_state = self._trunk(self._state_in(batch[Columns.OBS]["state"]))
+        # One GRU step for all B*T positions at once: far cheaper than a loop over t.
+        aux_out, _ = self._gru(
+            x_state.reshape(B * T, 1, -1), h_prev.reshape(1, B * T, H).contiguous()
+        )
+        aux_values = self._aux_value_head(aux_out.reshape(B, T, H)).squeeze(-1)
+        return {
+            Columns.ACTION_DIST_INPUTS: self._dist_inputs(obs_out),
+            AUX_VALUES: aux_values,
+        }

@@ -1,0 +1,70 @@
+"""Defaults and validation of the MAPPG networks' ``model_config`` keys."""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Mapping
+
+#: Actor (policy network) defaults. Paper footnote 1: MLP 2x64, ReLU, plus a GRU;
+#: MAPPO's recurrent MPE setting uses data_chunk_length 10 and hidden size 64.
+ACTOR_DEFAULTS: Dict[str, Any] = {
+    "input_size": 64,
+    "hidden": [64, 64],
+    "gru_hidden": 64,
+    "max_seq_len": 10,
+    "feature_norm": True,
+    "log_std_init": -0.5,
+}
+
+#: Centralised critic defaults: MLP on the global state, same widths as the actor.
+CRITIC_DEFAULTS: Dict[str, Any] = {
+    "critic_hidden": [64, 64],
+    "feature_norm": True,
+    "value_norm_beta": 0.99999,
+}
+
+# RLlib adds its own keys (e.g. from DefaultModelConfig) to every module's
+# model_config; only our own keys are validated and read.
+_RLLIB_KEYS_TO_IGNORE = {
+    "fcnet_hiddens", "fcnet_activation", "fcnet_kernel_initializer",
+    "fcnet_kernel_initializer_kwargs", "fcnet_bias_initializer",
+    "fcnet_bias_initializer_kwargs", "conv_filters", "conv_activation",
+    "conv_kernel_initializer", "conv_kernel_initializer_kwargs",
+    "conv_bias_initializer", "conv_bias_initializer_kwargs",
+    "head_fcnet_hiddens", "head_fcnet_activation",
+    "head_fcnet_kernel_initializer", "head_fcnet_kernel_initializer_kwargs",
+    "head_fcnet_bias_initializer", "head_fcnet_bias_initializer_kwargs",
+    "free_log_std", "log_std_clip_param", "vf_share_layers", "use_lstm",
+    "lstm_cell_size", "lstm_use_prev_action", "lstm_use_prev_reward",
+    "lstm_kernel_initializer", "lstm_kernel_initializer_kwargs",
+    "lstm_bias_initializer", "lstm_bias_initializer_kwargs",
+}
+
+VALID_KEYS = set(ACTOR_DEFAULTS) | set(CRITIC_DEFAULTS)
+
+
+def check_model_config(model_config: Mapping[str, Any]) -> None:
+    """Raises ValueError for keys neither MAPPG nor RLlib know, and for bad values."""
+    unknown = set(model_config) - VALID_KEYS - _RLLIB_KEYS_TO_IGNORE
+    if unknown:
+        raise ValueError(
+            f"Unknown MAPPG model_config key(s) {sorted(unknown)}; valid keys are "
+            f"{sorted(VALID_KEYS)}."
+        )
+    cfg = {**ACTOR_DEFAULTS, **CRITIC_DEFAULTS, **model_config}
+    if int(cfg["max_seq_len"]) < 1:
+        raise ValueError(f"model_config['max_seq_len'] must be >= 1, got {cfg['max_seq_len']}.")
+    for key in ("hidden", "critic_hidden"):
+        if not all(int(s) > 0 for s in cfg[key]):
+            raise ValueError(f"model_config[{key!r}] must be a list of positive widths.")
+
+
+def actor_model_config(model_config: Mapping[str, Any]) -> Dict[str, Any]:
+    cfg = dict(ACTOR_DEFAULTS)
+    cfg.update({k: model_config[k] for k in ACTOR_DEFAULTS if k in model_config})
+    return cfg
+
+
+def critic_model_config(model_config: Mapping[str, Any]) -> Dict[str, Any]:
+    cfg = dict(CRITIC_DEFAULTS)
+    cfg.update({k: model_config[k] for k in CRITIC_DEFAULTS if k in model_config})
+    return cfg
