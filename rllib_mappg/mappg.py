@@ -176,6 +176,21 @@ class MAPPGConfig(AlgorithmConfig):
         return self
 
     @override(AlgorithmConfig)
+    def update_from_dict(self, config_dict: Dict[str, Any]) -> "MAPPGConfig":
+        # YAML files and Tune param_spaces write the networks' options as
+        # `model_config: {...}`; AlgorithmConfig would try to set its read-only
+        # property. Merge them into the module config instead.
+        config_dict = dict(config_dict)
+        model_config = config_dict.pop("model_config", None)
+        super().update_from_dict(config_dict)
+        if model_config is not None:
+            if not isinstance(model_config, dict):
+                raise ValueError(f"model_config must be a mapping, got {model_config!r}.")
+            current = self._model_config if isinstance(self._model_config, dict) else {}
+            self.rl_module(model_config={**current, **model_config})
+        return self
+
+    @override(AlgorithmConfig)
     def get_default_rl_module_spec(self) -> RLModuleSpec:
         from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
 

@@ -1,0 +1,297 @@
+"""The ``rllib`` command: ``rllib train file FILE.yaml`` for classic tuned-example YAML.
+
+Ray 2.61 ships no ``rllib`` console script; this one runs the classic
+``{name: {run, env, stop, config}}`` experiment format under Ray Tune, prints one
+line per training iteration, and leaves Tune's usual outputs (progress.csv,
+result.json, TensorBoard events, checkpoints) under ``--storage-path``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Tuple
+
+import yaml
+
+#: Algorithms ``run:`` may name.
+RUNNABLE = ("MAPPG", "MAPPO")
+DEFAULT_STORAGE = "~/ray_results"
+
+
+class CLIError(Exception):
+    """A user error: printed as one message, exit status 2."""
+
+
+def _algo_classes() -> Dict[str, type]:
+    from rllib_mappg import MAPPG, MAPPO
+
+    return {"MAPPG": MAPPG, "MAPPO": MAPPO}
+
+
+def _parse_json(text: Optional[str], flag: str) -> Dict[str, Any]:
+    if not text:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise CLIError(f"{flag} is not valid JSON ({e.msg} at position {e.pos}): {text!r}")
+    if not isinstance(value, dict):
+        raise CLIError(f"{flag} must be a JSON object, e.g. '{{\"key\": 1}}', got {text!r}")
+    return value
+
+
+def load_experiments(path: str) -> Dict[str, Dict[str, Any]]:
+    """Reads a tuned-example YAML file: ``{name: {run, env, stop, config}}``."""
+    file = Path(path)
+    if not file.is_file():
+        raise CLIError(f"No such file: {path}")
+    try:
+        data = yaml.safe_load(file.read_text())
+    except yaml.YAMLError as e:
+        raise CLIError(f"{path} is not valid YAML: {e}")
+    if not isinstance(data, dict) or not data:
+        raise CLIError(
+            f"{path} must map an experiment name to {{run, env, stop, config}}, e.g.\n"
+            "  my-run:\n    run: MAPPG\n    env: mpe\n    stop: {training_iteration: 10}\n"
+            "    config: {env_config: {scenario: simple_spread_v3}}"
+        )
+    for name, exp in data.items():
+        if not isinstance(exp, dict):
+            raise CLIError(f"{path}: experiment {name!r} must be a mapping, got {type(exp).__name__}.")
+        unknown = set(exp) - {"run", "env", "stop", "config", "checkpoint_config"}
+        if unknown:
+            raise CLIError(
+                f"{path}: experiment {name!r} has unknown key(s) {sorted(unknown)}; valid: "
+                "run, env, stop, config, checkpoint_config."
+            )
+        if exp.get("run") not in RUNNABLE:
+            raise CLIError(
+                f"{path}: experiment {name!r} has run: {exp.get('run')!r}; this package "
+                f"runs {', '.join(RUNNABLE)}."
+            )
+    return data
+
+
+def _is_search_space(value: Any) -> bool:
+    from ray.tune.search.sample import Domain
+
+    return isinstance(value, Domain) or (isinstance(value, dict) and "grid_search" in value)
+
+
+def _first_variant(config: Dict[str, Any]) -> Dict[str, Any]:
+    """The config with every search space replaced by one sample, for validation."""
+    out = {}
+    for key, value in config.items():
+        if isinstance(value, dict) and "grid_search" in value:
+            out[key] = value["grid_search"][0]
+        elif _is_search_space(value):
+            out[key] = value.sample()
+        elif isinstance(value, dict):
+            out[key] = _first_variant(value)
+        else:
+            out[key] = value
+    return out
+
+
+def validate_experiment(exp: Dict[str, Any]) -> None:
+    """Builds and validates the algorithm config in this process, before Tune starts
+    any worker, so that typos and bad values fail fast with a clear message."""
+    algo_cls = _algo_classes()[exp["run"]]
+    config_dict = _first_variant(dict(exp.get("config") or {}))
+    if exp.get("env") is not None:
+        config_dict["env"] = exp["env"]
+    try:
+        config = algo_cls.get_default_config().update_from_dict(config_dict)
+        config.validate()
+    except (ValueError, TypeError, KeyError) as e:
+        raise CLIError(f"Invalid config for {exp['run']}: {e}")
+
+
+def _fmt(value: Any, spec: str = ".1f") -> str:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return "-"
+    return "-" if math.isnan(value) else format(value, spec)
+
+
+def iteration_line(result: Dict[str, Any]) -> str:
+    """One human-readable line per training iteration."""
+    from rllib_mappg.callbacks import TEAM_RETURN_KEY
+
+    env = result.get("env_runners", {})
+    mappg = result.get("mappg", {})
+    parts = [
+        f"iter {result.get('training_iteration', '?'):>4}",
+        f"env steps {int(result.get('num_env_steps_sampled_lifetime', 0)):>9}",
+        f"team return {_fmt(env.get(TEAM_RETURN_KEY)):>8}",
+        f"(sum over agents {_fmt(env.get('episode_return_mean'))})",
+        f"ep len {_fmt(env.get('episode_len_mean'), '.0f')}",
+        f"{_fmt(mappg.get('env_steps_per_s'), '.0f')} steps/s",
+        f"sample {_fmt(mappg.get('sample_time_s'), '.2f')}s",
+        f"policy {_fmt(mappg.get('policy_phase_time_s'), '.2f')}s",
+    ]
+    if mappg.get("aux_phase_ran"):
+        learners = result.get("learners", {})
+        value_losses = [m["aux_value_loss"] for m in learners.values()
+                        if isinstance(m, dict) and "aux_value_loss" in m]
+        kls = [m["aux_kl"] for m in learners.values() if isinstance(m, dict) and "aux_kl" in m]
+        critic = [m["aux_critic_loss"] for m in learners.values()
+                  if isinstance(m, dict) and "aux_critic_loss" in m]
+        parts.append(
+            f"aux {_fmt(mappg.get('aux_phase_time_s'), '.2f')}s "
+            f"md_beta {_fmt(mappg.get('md_beta'), '.3f')} "
+            f"aux_value_loss {_fmt(sum(value_losses) / max(len(value_losses), 1), '.4f')} "
+            f"aux_kl {_fmt(sum(kls) / max(len(kls), 1), '.2e')} "
+            f"aux_critic_loss {_fmt(critic[0] if critic else float('nan'), '.4f')}"
+        )
+    return " | ".join(parts)
+
+
+def _make_printer():
+    from ray.tune import Callback
+
+    class IterationPrinter(Callback):
+        def __init__(self, many_trials: bool):
+            self.many_trials = many_trials
+
+        def on_trial_result(self, iteration, trials, trial, result, **info):
+            prefix = f"[{trial.trial_id}] " if self.many_trials else ""
+            print(prefix + iteration_line(result), flush=True)
+
+        def on_trial_error(self, iteration, trials, trial, **info):
+            print(f"[{trial.trial_id}] trial failed: see {trial.local_path}/error.txt",
+                  file=sys.stderr, flush=True)
+
+    return IterationPrinter
+
+
+def _count_variants(config: Dict[str, Any]) -> int:
+    n = 1
+    for value in config.values():
+        if isinstance(value, dict) and "grid_search" in value:
+            n *= len(value["grid_search"])
+        elif isinstance(value, dict):
+            n *= _count_variants(value)
+    return n
+
+
+def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
+                   checkpoint_freq: int, resume: bool = False) -> Tuple[int, List[str]]:
+    """Runs one experiment under Tune. Returns (exit status, final checkpoint paths)."""
+    import ray
+    from ray import tune
+
+    algo_cls = _algo_classes()[exp["run"]]
+    param_space = dict(exp.get("config") or {})
+    if exp.get("env") is not None:
+        param_space["env"] = exp["env"]
+    stop = dict(exp.get("stop") or {})
+    storage = os.path.abspath(os.path.expanduser(storage_path))
+    experiment_dir = os.path.join(storage, name)
+    if os.path.exists(experiment_dir) and not resume:
+        # Tune would mix a new run into the old one's directory; keep what is saved.
+        raise CLIError(
+            f"{experiment_dir} already exists. Pass --resume to continue it, or choose "
+            "another --storage-path or experiment name; nothing there was touched."
+        )
+    ray.init(ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
+    printer = _make_printer()(many_trials=_count_variants(param_space) > 1)
+    run_config = tune.RunConfig(
+        name=name,
+        storage_path=storage,
+        stop=stop,
+        checkpoint_config=tune.CheckpointConfig(
+            checkpoint_frequency=checkpoint_freq, checkpoint_at_end=True
+        ),
+        callbacks=[printer],
+        verbose=0,
+    )
+    if resume and tune.Tuner.can_restore(experiment_dir):
+        tuner = tune.Tuner.restore(experiment_dir, trainable=algo_cls, resume_errored=True)
+    else:
+        tuner = tune.Tuner(algo_cls, param_space=param_space, run_config=run_config)
+    results = tuner.fit()
+    paths, status = [], 0
+    for result in results:
+        if result.error is not None:
+            status = 1
+            print(f"{name}: trial failed: {_first_line(result.error)}", file=sys.stderr)
+        if result.checkpoint is not None:
+            paths.append(result.checkpoint.path)
+    return status, paths
+
+
+def _first_line(error: BaseException) -> str:
+    # Tune wraps the trial's exception; its last line names the real cause.
+    lines = [line for line in str(error).strip().splitlines() if line.strip()]
+    return lines[-1] if lines else repr(error)
+
+
+def cmd_train_file(args: argparse.Namespace) -> int:
+    experiments = load_experiments(args.file)
+    stop_override = _parse_json(args.stop, "--stop")
+    config_override = _parse_json(args.config, "--config")
+    for exp in experiments.values():
+        if stop_override:
+            exp["stop"] = stop_override
+        if config_override:
+            exp["config"] = _deep_update(dict(exp.get("config") or {}), config_override)
+        validate_experiment(exp)
+    status = 0
+    for name, exp in experiments.items():
+        exp_status, paths = run_experiment(
+            name, exp, storage_path=args.storage_path,
+            checkpoint_freq=args.checkpoint_freq, resume=args.resume,
+        )
+        status = max(status, exp_status)
+        for path in paths:
+            print(f"Final checkpoint: {path}", flush=True)
+    return status
+
+
+def _deep_update(base: Dict[str, Any], update: Dict[str, Any]) -> Dict[str, Any]:
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict) and "grid_search" not in value:
+            base[key] = _deep_update(dict(base[key]), value)
+        else:
+            base[key] = value
+    return base
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rllib", description="MAPPG / MAPPO on Ray RLlib.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    train = sub.add_parser("train", help="Train an algorithm.")
+    train_sub = train.add_subparsers(dest="train_command", required=True)
+    file_p = train_sub.add_parser("file", help="Train from a tuned-example YAML file.")
+    file_p.add_argument("file", help="YAML file: {name: {run, env, stop, config}}")
+    file_p.add_argument("--stop", help="JSON stop criteria replacing the file's, e.g. "
+                        "'{\"num_env_steps_sampled_lifetime\": 40000}'")
+    file_p.add_argument("--config", help="JSON config merged over the file's config")
+    file_p.add_argument("--storage-path", default=DEFAULT_STORAGE,
+                        help=f"Where Tune writes results (default {DEFAULT_STORAGE})")
+    file_p.add_argument("--checkpoint-freq", type=int, default=0,
+                        help="Checkpoint every N iterations (0: only at the end)")
+    file_p.add_argument("--resume", action="store_true",
+                        help="Continue an interrupted experiment in --storage-path")
+    file_p.set_defaults(func=cmd_train_file)
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except CLIError as e:
+        print(f"rllib: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""The actor reads only local observations when acting; shapes of every output."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from ray.rllib.core.columns import Columns
+
+from rllib_mappg.torch.centralised_critic_torch_rl_module import (
+    CentralisedCriticTorchRLModule,
+    ValueNorm,
+)
+from rllib_mappg.torch.mappg_torch_rl_module import AUX_VALUES, MAPPGActorTorchRLModule
+
+OBS_DIM, STATE_DIM, B, T = 5, 9, 4, 3
+
+
+def obs_space():
+    return gym.spaces.Dict({
+        "obs": gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
+        "state": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32),
+    })
+
+
+def make_actor(action_space, **model_config):
+    torch.manual_seed(0)
+    return MAPPGActorTorchRLModule(
+        observation_space=obs_space(), action_space=action_space,
+        model_config={"max_seq_len": T, **model_config},
+    )
+
+
+def batch(state_scale=1.0, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return {
+        Columns.OBS: {
+            "obs": torch.randn(B, T, OBS_DIM, generator=g),
+            "state": state_scale * torch.randn(B, T, STATE_DIM, generator=g),
+        },
+        Columns.STATE_IN: {"h": torch.randn(B, 64, generator=g)},
+    }
+
+
+ACTION_SPACES = [gym.spaces.Discrete(5), gym.spaces.Box(-1.0, 1.0, (3,), np.float32)]
+
+
+@pytest.mark.parametrize("action_space", ACTION_SPACES, ids=["discrete", "box"])
+@pytest.mark.parametrize("method", ["forward_inference", "forward_exploration", "forward_train"])
+def test_action_distribution_ignores_global_state(action_space, method):
+    actor = make_actor(action_space)
+    b1 = batch()
+    b2 = {Columns.OBS: {"obs": b1[Columns.OBS]["obs"].clone(),
+                        "state": torch.randn(B, T, STATE_DIM) * 100.0},
+          Columns.STATE_IN: {"h": b1[Columns.STATE_IN]["h"].clone()}}
+    with torch.no_grad():
+        out1 = getattr(actor, method)(b1)
+        out2 = getattr(actor, method)(b2)
+    torch.testing.assert_close(out1[Columns.ACTION_DIST_INPUTS], out2[Columns.ACTION_DIST_INPUTS])
+    torch.testing.assert_close(out1[Columns.STATE_OUT]["h"], out2[Columns.STATE_OUT]["h"])
+
+
+def test_action_distribution_follows_local_observation():
+    actor = make_actor(ACTION_SPACES[0])
+    b1, b2 = batch(seed=0), batch(seed=0)
+    # Not a constant shift: the input LayerNorm removes those.
+    b2[Columns.OBS]["obs"] = b2[Columns.OBS]["obs"] + torch.randn(B, T, OBS_DIM)
+    with torch.no_grad():
+        a = actor.forward_inference(b1)[Columns.ACTION_DIST_INPUTS]
+        b = actor.forward_inference(b2)[Columns.ACTION_DIST_INPUTS]
+    assert not torch.allclose(a, b)
+
+
+@pytest.mark.parametrize("action_space,dist_dim", [(ACTION_SPACES[0], 5), (ACTION_SPACES[1], 6)],
+                         ids=["discrete", "box"])
+def test_output_shapes(action_space, dist_dim):
+    actor = make_actor(action_space)
+    out = actor.forward_train(batch())
+    assert out[Columns.ACTION_DIST_INPUTS].shape == (B, T, dist_dim)
+    assert out[Columns.STATE_OUT]["h"].shape == (B, 64)
+    aux = actor.compute_aux_outputs(batch())
+    assert aux[AUX_VALUES].shape == (B, T)
+    assert aux[Columns.ACTION_DIST_INPUTS].shape == (B, T, dist_dim)
+    assert actor.get_initial_state()["h"].shape == (64,)
+
+
+def test_aux_value_depends_on_state_and_own_hidden_state():
+    actor = make_actor(ACTION_SPACES[0])
+    base = batch()
+    with torch.no_grad():
+        v = actor.compute_aux_outputs(base)[AUX_VALUES]
+        other_state = batch()
+        other_state[Columns.OBS]["state"] = torch.randn(B, T, STATE_DIM)
+        v_state = actor.compute_aux_outputs(other_state)[AUX_VALUES]
+        other_h = batch()
+        other_h[Columns.STATE_IN]["h"] = other_h[Columns.STATE_IN]["h"] + 1.0
+        v_h = actor.compute_aux_outputs(other_h)[AUX_VALUES]
+    assert not torch.allclose(v, v_state)
+    # Only the first step of each chunk starts from STATE_IN; the later ones start
+    # from the observation branch's hidden states, which also depend on STATE_IN.
+    assert not torch.allclose(v[:, 0], v_h[:, 0])
+
+
+def test_aux_gru_step_uses_previous_observation_hidden_state():
+    """V_aux at step t == head(GRU(f(s_t), h_{t-1}^obs)), computed step by step."""
+    actor = make_actor(ACTION_SPACES[0])
+    b = batch()
+    with torch.no_grad():
+        v = actor.compute_aux_outputs(b)[AUX_VALUES]
+        h = b[Columns.STATE_IN]["h"]
+        for t in range(T):
+            x_s = actor._trunk(actor._state_in(b[Columns.OBS]["state"][:, t]))
+            h_aux, _ = actor._gru(x_s.unsqueeze(1), h.unsqueeze(0))
+            torch.testing.assert_close(v[:, t], actor._aux_value_head(h_aux[:, 0]).squeeze(-1))
+            x_o = actor._trunk(actor._obs_in(b[Columns.OBS]["obs"][:, t]))
+            _, h = actor._gru(x_o.unsqueeze(1), h.unsqueeze(0))
+            h = h.squeeze(0)
+
+
+def test_actor_rejects_observations_without_state():
+    with pytest.raises(ValueError, match="Dict"):
+        MAPPGActorTorchRLModule(
+            observation_space=gym.spaces.Box(-1, 1, (3,), np.float32),
+            action_space=gym.spaces.Discrete(2), model_config={"max_seq_len": 10},
+        )
+
+
+def test_critic_reads_global_state_only():
+    critic = CentralisedCriticTorchRLModule(
+        observation_space=obs_space()["state"], action_space=gym.spaces.Discrete(5),
+        model_config={}, learner_only=True,
+    )
+    b = batch()
+    v = critic.compute_values(b)
+    assert v.shape == (B, T)
+    b[Columns.OBS]["obs"] = b[Columns.OBS]["obs"] * 0
+    torch.testing.assert_close(critic.compute_values(b), v)
+
+
+def test_value_norm_matches_running_moments_and_round_trips():
+    norm = ValueNorm(beta=0.9)
+    x1, x2 = torch.tensor([1.0, 3.0]), torch.tensor([10.0, 14.0])
+    norm.update(x1)
+    norm.update(x2)
+    # Debiased EMA of the batch means: (0.9*0.1*2 + 0.1*12) / (1 - 0.81).
+    mean = (0.9 * 0.1 * 2.0 + 0.1 * 12.0) / (1 - 0.81)
+    mean_sq = (0.9 * 0.1 * 5.0 + 0.1 * 148.0) / (1 - 0.81)
+    m, var = norm.mean_var()
+    assert m.item() == pytest.approx(mean, rel=1e-5)
+    assert var.item() == pytest.approx(mean_sq - mean**2, rel=1e-4)
+    y = torch.tensor([0.5, 7.0, -2.0])
+    torch.testing.assert_close(norm.denormalize(norm.normalize(y)), y)
+    assert "value_norm.running_mean" in CentralisedCriticTorchRLModule(
+        observation_space=obs_space()["state"], action_space=gym.spaces.Discrete(2),
+        model_config={}, learner_only=True).state_dict()

@@ -1,0 +1,45 @@
+# MAPPG on MPE Spread, 3 agents, one shared actor (paper V.B: parameter sharing in MPE).
+# Policy-phase values: marlbenchmark/on-policy onpolicy/scripts/train_mpe_scripts/
+# train_mpe_spread.sh (ppo_epoch 10, lr 7e-4, critic_lr 7e-4, num_mini_batch 1,
+# episode_length 25, 128 rollout threads = 3200 env steps per update, data_chunk_length 10,
+# hidden 64, GRU, ValueNorm, Huber delta 10, max_grad_norm 10, clip 0.2,
+# entropy_coef 0.01, gamma 0.99, gae_lambda 0.95) and its 20M-step budget.
+# Aux-phase values: the paper gives none; K_aux and m follow PPG's structure (E_aux 6,
+# beta_clone 1.0) scaled to MAPPO's shorter policy phases; t_k 1 -> 0.1 (paper IV.C:
+# "slowly decreases from 1 to near 0") over the whole budget.
+mappg-spread-3:
+  run: MAPPG
+  env: mpe
+  stop:
+    num_env_steps_sampled_lifetime: 20000000
+  config:
+    env_config:
+      scenario: simple_spread_v3
+      N: 3
+    share_policy: true
+    lr: 0.0007
+    gamma: 0.99
+    lambda: 0.95
+    clip_param: 0.2
+    vf_clip_param: 0.2
+    entropy_coeff: 0.01
+    grad_clip: 10.0
+    use_huber: true
+    huber_delta: 10.0
+    num_epochs: 10
+    train_batch_size_per_learner: 3200
+    minibatch_size: null
+    model_config:
+      hidden: [64, 64]
+      gru_hidden: 64
+      max_seq_len: 10
+    use_aux_phase: true
+    aux_interval: 4
+    aux_epochs: 4
+    aux_critic_epochs: 2
+    aux_kl: mirror_descent
+    md_t_start: 1.0
+    md_t_end: 0.1
+    md_anneal_timesteps: 20000000
+    num_env_runners: 1
+    num_envs_per_env_runner: 16
