@@ -113,6 +113,9 @@ class MAPPGConfig(AlgorithmConfig):
         self.num_epochs = 10
         self.minibatch_size = None
         self.train_batch_size_per_learner = 3200
+        # Split the train batch evenly over all envs of all runners (RLlib's base
+        # default of 200 steps per env would overshoot small batches).
+        self.rollout_fragment_length = "auto"
         self.num_env_runners = 1
         self.num_envs_per_env_runner = 8
         self.callbacks_class = TeamReturnCallback

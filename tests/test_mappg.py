@@ -1,0 +1,213 @@
+"""MAPPG end to end on tiny budgets: aux cadence, metrics, ablation switches, errors."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from ray.rllib.algorithms.algorithm import Algorithm
+from ray.rllib.core.columns import Columns
+from ray.rllib.env.multi_agent_env import MultiAgentEnv
+from ray.tune.registry import register_env
+
+from rllib_mappg import MAPPG, MAPPGConfig, MAPPOConfig
+from rllib_mappg.callbacks import TEAM_RETURN_KEY
+from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+
+
+def tiny(config_cls=MAPPGConfig, env="mpe", env_config=None, **training):
+    defaults = dict(train_batch_size_per_learner=100, num_epochs=1, aux_interval=2,
+                    aux_epochs=1, aux_critic_epochs=1)
+    defaults.update(training)
+    return (
+        config_cls()
+        .environment(env, env_config=env_config or {"scenario": "simple_spread_v3", "N": 3})
+        .env_runners(num_env_runners=0, num_envs_per_env_runner=2)
+        .training(**defaults)
+        .rl_module(model_config={"gru_hidden": 16, "hidden": [16, 16], "input_size": 16})
+        .debugging(seed=0)
+    )
+
+
+def params(algo, module_id):
+    state = algo.learner_group.get_state(components=f"learner/rl_module/{module_id}")
+    flat = state["learner"]["rl_module"][module_id]
+    return {k: np.array(v) for k, v in flat.items()}
+
+
+def changed(before, after):
+    return any(not np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_aux_phase_runs_every_k_iterations_with_metrics():
+    algo = tiny(aux_interval=2).build_algo()
+    try:
+        results = [algo.train() for _ in range(4)]
+    finally:
+        algo.stop()
+    ran = [r["mappg"]["aux_phase_ran"] for r in results]
+    assert ran == [0.0, 1.0, 0.0, 1.0]
+    aux = results[1]["learners"]
+    for key in ("aux_value_loss", "aux_kl", "aux_loss"):
+        assert np.isfinite(aux["shared_policy"][key])
+    assert np.isfinite(aux[CRITIC_MODULE_ID]["aux_critic_loss"])
+    assert aux["__all_modules__"]["md_beta"] == pytest.approx(results[1]["mappg"]["md_beta"])
+    # Two iterations of 100 env steps x 3 agents went into the phase.
+    assert aux["__all_modules__"]["aux_num_sequences"] > 0
+    assert results[1]["mappg"]["aux_phase_time_s"] > 0
+    assert np.isfinite(results[-1]["env_runners"][TEAM_RETURN_KEY])
+    # Every agent gets the team reward: the summed return is 3x the team return.
+    env = results[-1]["env_runners"]
+    assert env["episode_return_mean"] == pytest.approx(3 * env[TEAM_RETURN_KEY], rel=1e-6)
+
+
+def test_md_beta_follows_the_t_k_schedule():
+    algo = tiny(aux_interval=1, md_t_start=1.0, md_t_end=0.5, md_anneal_timesteps=400).build_algo()
+    try:
+        betas = [algo.train()["mappg"]["md_beta"] for _ in range(2)]
+    finally:
+        algo.stop()
+    # After 100 and 200 sampled env steps: t = 1 - 0.5 * steps / 400.
+    assert betas == pytest.approx([1 / 0.875, 1 / 0.75])
+
+
+def test_mappo_config_never_runs_aux_phase():
+    algo = tiny(MAPPOConfig, aux_interval=1).build_algo()
+    try:
+        results = [algo.train() for _ in range(2)]
+        sizes = algo.learner_group.foreach_learner(lambda l: l.aux_buffer_size())
+    finally:
+        algo.stop()
+    assert [r["mappg"]["aux_phase_ran"] for r in results] == [0.0, 0.0]
+    assert [s.get() for s in sizes] == [{}]
+
+
+@pytest.mark.parametrize(
+    "variant,aux_epochs,aux_critic_epochs,aux_kl",
+    [("MAPPG", 1, 1, "mirror_descent"), ("NV", 1, 0, "mirror_descent"),
+     ("NMD", 1, 1, "ppg"), ("NA", 1, 0, "ppg")],
+)
+def test_ablations_switch_exactly_their_terms(variant, aux_epochs, aux_critic_epochs, aux_kl):
+    # aux_interval large: the buffer fills, then the phase is run by hand.
+    algo = tiny(aux_interval=1000, aux_epochs=aux_epochs, aux_critic_epochs=aux_critic_epochs,
+                aux_kl=aux_kl, beta_clone=0.3).build_algo()
+    try:
+        algo.train()
+        actor0, critic0 = params(algo, "shared_policy"), params(algo, CRITIC_MODULE_ID)
+        beta = algo.config.md_beta(10**9)
+        out = [r.get() for r in algo.learner_group.foreach_learner(
+            lambda l, b=beta: l.run_aux_phase(kl_coeff=b))][0]
+        actor1, critic1 = params(algo, "shared_policy"), params(algo, CRITIC_MODULE_ID)
+    finally:
+        algo.stop()
+    assert changed(actor0, actor1)
+    assert changed(critic0, critic1) == (aux_critic_epochs > 0)
+    assert ("aux_critic_loss" in out.get(CRITIC_MODULE_ID, {})) == (aux_critic_epochs > 0)
+    # PPG keeps its fixed beta_clone; mirror descent uses 1/t_k (1/md_t_end at the end).
+    assert beta == pytest.approx(0.3 if aux_kl == "ppg" else 1 / 0.1)
+    assert out["__all_modules__"]["md_beta"] == pytest.approx(beta)
+
+
+def test_no_parameter_sharing_on_mamujoco_gives_one_actor_per_agent_and_one_critic():
+    config = tiny(env="mamujoco", share_policy=False,
+                  env_config={"scenario": "Walker2d", "agent_conf": "2x3", "max_episode_steps": 30})
+    algo = config.build_algo()
+    try:
+        result = algo.train()
+        modules = set([r.get() for r in algo.learner_group.foreach_learner(lambda l: list(l.module.keys()))][0])
+        runner_modules = set(algo.env_runner.module.keys())
+    finally:
+        algo.stop()
+    assert modules == {"agent_0", "agent_1", CRITIC_MODULE_ID}
+    # The critic never ships to env runners.
+    assert runner_modules == {"agent_0", "agent_1"}
+    assert result["env_runners"]["episode_len_mean"] <= 30
+
+
+def test_checkpoint_round_trip_keeps_actor_outputs_and_value_norm(tmp_path):
+    algo = tiny().build_algo()
+    try:
+        algo.train()
+        algo.save_to_path(str(tmp_path))
+        critic_before = params(algo, CRITIC_MODULE_ID)
+        actor_before = algo.env_runner.module["shared_policy"]
+    finally:
+        pass
+    restored = Algorithm.from_checkpoint(str(tmp_path))
+    try:
+        critic_after = params(restored, CRITIC_MODULE_ID)
+        actor_after = restored.env_runner.module["shared_policy"]
+        obs_space = actor_before.observation_space
+        b = {
+            Columns.OBS: {k: torch.as_tensor(np.stack([s.sample() for _ in range(4)]))[:, None]
+                          for k, s in obs_space.spaces.items()},
+            Columns.STATE_IN: {"h": torch.randn(4, 16)},
+        }
+        with torch.no_grad():
+            torch.testing.assert_close(
+                actor_before.forward_inference(b)[Columns.ACTION_DIST_INPUTS],
+                actor_after.forward_inference(b)[Columns.ACTION_DIST_INPUTS])
+        for k in critic_before:
+            np.testing.assert_array_equal(critic_before[k], critic_after[k])
+        assert "value_norm.debiasing_term" in critic_after
+        assert float(critic_after["value_norm.debiasing_term"]) > 0
+        assert isinstance(restored, MAPPG)
+        restored.train()
+    finally:
+        algo.stop()
+        restored.stop()
+
+
+class _NoStateEnv(MultiAgentEnv):
+    def __init__(self, config=None):
+        super().__init__()
+        self.agents = self.possible_agents = ["a", "b"]
+        self.observation_spaces = {a: gym.spaces.Box(-1, 1, (2,), np.float32) for a in self.agents}
+        self.action_spaces = {a: gym.spaces.Discrete(2) for a in self.agents}
+
+    def reset(self, *, seed=None, options=None):
+        return {a: np.zeros(2, np.float32) for a in self.agents}, {}
+
+    def step(self, actions):
+        raise NotImplementedError
+
+
+register_env("no_state_env", lambda cfg: _NoStateEnv(cfg))
+
+
+@pytest.mark.parametrize(
+    "training,match",
+    [
+        ({"aux_interval": 0}, "aux_interval"),
+        ({"aux_epochs": -1}, "aux_epochs must be >= 0"),
+        ({"aux_critic_epochs": -2}, "aux_critic_epochs must be >= 0"),
+        ({"aux_kl": "reverse"}, "aux_kl must be one of"),
+        ({"md_t_start": 0.5, "md_t_end": 0.9}, "md_t_end .* must be <= md_t_start"),
+        ({"md_t_end": 0.0}, "md_t_end must be > 0"),
+        ({"md_anneal": "cosine"}, "md_anneal must be one of"),
+    ],
+)
+def test_bad_aux_options_fail_before_any_worker_starts(training, match):
+    with pytest.raises(ValueError, match=match):
+        tiny(**training).validate()
+
+
+def test_config_key_typo_suggests_the_closest_key():
+    config = MAPPGConfig().update_from_dict({"aux_intervall": 3})
+    with pytest.raises(ValueError, match="'aux_intervall' \\(did you mean 'aux_interval'\\?\\)"):
+        config.validate()
+
+
+def test_unknown_model_config_key_is_rejected():
+    with pytest.raises(ValueError, match="gru_hiden"):
+        tiny().rl_module(model_config={"gru_hiden": 8}).validate()
+
+
+def test_env_without_global_state_is_rejected():
+    with pytest.raises(ValueError, match="global state"):
+        MAPPGConfig().environment("no_state_env").validate()
+
+
+def test_shared_policy_with_different_action_spaces_is_rejected():
+    with pytest.raises(ValueError, match="share_policy: False"):
+        tiny(env_config={"scenario": "simple_speaker_listener_v4"}).validate()
