@@ -1,0 +1,121 @@
+"""`rllib train file`: exit codes and messages for bad input, and one real tiny run."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from rllib_mappg.cli import iteration_line, main
+
+TINY = textwrap.dedent("""\
+    tiny-spread:
+      run: MAPPG
+      env: mpe
+      stop:
+        training_iteration: 2
+      config:
+        env_config: {scenario: simple_spread_v3, N: 3}
+        train_batch_size_per_learner: 100
+        num_epochs: 1
+        aux_interval: 2
+        aux_epochs: 1
+        aux_critic_epochs: 1
+        num_env_runners: 0
+        num_envs_per_env_runner: 2
+        model_config: {hidden: [16, 16], gru_hidden: 16, input_size: 16}
+    """)
+
+
+def write(tmp_path, text, name="exp.yaml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def run_main(capsys, *argv):
+    code = main(list(argv))
+    return code, capsys.readouterr().err
+
+
+def test_missing_file(tmp_path, capsys):
+    code, err = run_main(capsys, "train", "file", str(tmp_path / "nope.yaml"))
+    assert code == 2 and "No such file" in err
+
+
+def test_bad_yaml(tmp_path, capsys):
+    code, err = run_main(capsys, "train", "file", write(tmp_path, "a: [1, 2\nb: :"))
+    assert code == 2 and "not valid YAML" in err
+
+
+def test_unknown_run_names_the_valid_ones(tmp_path, capsys):
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY.replace("run: MAPPG", "run: PPOO")))
+    assert code == 2 and "'PPOO'" in err and "MAPPG, MAPPO" in err
+
+
+def test_unknown_config_key_suggests_the_closest(tmp_path, capsys):
+    code, err = run_main(capsys, "train", "file",
+                         write(tmp_path, TINY.replace("aux_epochs: 1", "aux_epoch: 1")))
+    assert code == 2 and "'aux_epoch'" in err and "did you mean 'aux_epochs'" in err
+
+
+def test_bad_option_value_is_named(tmp_path, capsys):
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY), "--config",
+                         '{"aux_interval": 0}')
+    assert code == 2 and "aux_interval" in err
+
+
+def test_unknown_scenario_is_named(tmp_path, capsys):
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY), "--config",
+                         '{"env_config": {"scenario": "simple_spred"}}')
+    assert code == 2 and "simple_spred" in err and "simple_spread_v3" in err
+
+
+def test_stop_must_be_json(tmp_path, capsys):
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY), "--stop", "{iters: 3}")
+    assert code == 2 and "--stop is not valid JSON" in err
+
+
+def test_existing_experiment_is_not_overwritten(tmp_path, capsys):
+    old = tmp_path / "results" / "tiny-spread"
+    old.mkdir(parents=True)
+    (old / "keep.txt").write_text("saved")
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY),
+                         "--storage-path", str(tmp_path / "results"))
+    assert code == 2 and "--resume" in err
+    assert (old / "keep.txt").read_text() == "saved"
+
+
+def test_iteration_line_shows_aux_metrics():
+    line = iteration_line({
+        "training_iteration": 4, "num_env_steps_sampled_lifetime": 400,
+        "env_runners": {"team_episode_return_mean": -200.0, "episode_return_mean": -600.0,
+                        "episode_len_mean": 25},
+        "mappg": {"aux_phase_ran": 1.0, "md_beta": 1.5, "env_steps_per_s": 100.0,
+                  "sample_time_s": 1.0, "policy_phase_time_s": 0.5, "aux_phase_time_s": 0.2},
+        "learners": {"shared_policy": {"aux_value_loss": 0.25, "aux_kl": 0.001},
+                     "shared_critic": {"aux_critic_loss": 0.5}},
+    })
+    assert "team return   -200.0" in line and "md_beta 1.500" in line
+    assert "aux_value_loss 0.2500" in line and "aux_critic_loss 0.5000" in line
+
+
+def test_train_file_end_to_end_writes_a_checkpoint(tmp_path):
+    exe = Path(sys.executable).with_name("rllib")
+    cmd = [str(exe) if exe.exists() else sys.executable, *([] if exe.exists() else ["-m", "rllib_mappg.cli"]),
+           "train", "file", write(tmp_path, TINY), "--storage-path", str(tmp_path / "out"),
+           "--stop", json.dumps({"training_iteration": 2})]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    lines = [l for l in proc.stdout.splitlines() if l.startswith("iter ")]
+    assert len(lines) == 2
+    assert "md_beta" in lines[1] and "aux_value_loss" in lines[1]
+    ckpt = [l.split(": ", 1)[1] for l in proc.stdout.splitlines() if l.startswith("Final checkpoint: ")]
+    assert len(ckpt) == 1 and Path(ckpt[0]).is_dir()
+    trial_dir = Path(ckpt[0]).parent
+    for name in ("progress.csv", "result.json", "params.json"):
+        assert (trial_dir / name).is_file()

@@ -1,0 +1,65 @@
+"""README's commands stay runnable: CI runs them verbatim, the files they name exist."""
+
+import re
+from pathlib import Path
+
+import yaml
+
+from rllib_mappg.cli import load_experiments, validate_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def bash_blocks():
+    return re.findall(r"```bash\n(.*?)```", README, flags=re.S)
+
+
+def setup_commands():
+    return [b.strip() for b in bash_blocks()[:2]]
+
+
+def test_readme_has_exactly_two_setup_commands_and_ci_runs_both():
+    main_cmd, test_cmd = setup_commands()
+    for cmd in (main_cmd, test_cmd):
+        assert "\n" not in cmd and cmd.startswith("python3 -m venv .venv")
+    assert "rllib train file" in main_cmd and "pytest" in test_cmd
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert test_cmd in ci and main_cmd in ci
+
+
+def test_every_yaml_the_readme_names_exists_and_validates():
+    names = set(re.findall(r"tuned_examples/[\w/]+\.yaml", README))
+    assert "tuned_examples/mappg_spread_quick.yaml" in names
+    for name in sorted(names):
+        experiments = load_experiments(str(ROOT / name))
+        for exp in experiments.values():
+            validate_experiment(exp)
+
+
+def test_every_tuned_example_validates_and_mappo_twins_only_turn_the_aux_phase_off():
+    files = sorted((ROOT / "tuned_examples").glob("*.yaml"))
+    assert files
+    for path in files:
+        for exp in load_experiments(str(path)).values():
+            validate_experiment(exp)
+    for mappo in (ROOT / "tuned_examples").glob("mappo_*.yaml"):
+        mappg = mappo.with_name(mappo.name.replace("mappo_", "mappg_"))
+        a = next(iter(yaml.safe_load(mappo.read_text()).values()))
+        b = next(iter(yaml.safe_load(mappg.read_text()).values()))
+        assert a["run"] == "MAPPO" and b["run"] == "MAPPG"
+        assert a["config"].pop("use_aux_phase") is False
+        assert b["config"].pop("use_aux_phase") is True
+        assert a["config"] == b["config"] and a["stop"] == b["stop"] and a["env"] == b["env"]
+
+
+def test_readme_python_example_runs(tmp_path):
+    import subprocess
+    import sys
+
+    code = re.findall(r"```python\n(.*?)```", README, flags=re.S)[0]
+    code = code.replace("/tmp/mappg_ckpt", str(tmp_path / "ckpt"))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (tmp_path / "ckpt").is_dir()
