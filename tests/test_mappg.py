@@ -211,3 +211,20 @@ def test_env_without_global_state_is_rejected():
 def test_shared_policy_with_different_action_spaces_is_rejected():
     with pytest.raises(ValueError, match="share_policy: False"):
         tiny(env_config={"scenario": "simple_speaker_listener_v4"}).validate()
+
+
+@pytest.mark.parametrize("num_env_runners", [1, 2])
+def test_trains_with_remote_env_runners(num_env_runners):
+    config = tiny(aux_interval=1).env_runners(num_env_runners=num_env_runners,
+                                              num_cpus_per_env_runner=0.5)
+    algo = config.build_algo()
+    try:
+        results = [algo.train() for _ in range(2)]
+        # Weights reach the runners after every iteration, the critic never does.
+        runner_modules = algo.env_runner_group.foreach_env_runner(
+            lambda r: sorted(r.module.keys()), local_env_runner=False)
+    finally:
+        algo.stop()
+    assert results[-1]["mappg"]["aux_phase_ran"] == 1.0
+    assert results[-1]["num_env_steps_sampled_lifetime"] == 200
+    assert runner_modules == [["shared_policy"]] * num_env_runners
