@@ -25,6 +25,14 @@ AUX_COLUMNS = (
 )
 
 
+#: Learner state key of the buffered aux-phase data.
+AUX_BUFFER_COMPONENT = "mappg_aux_buffer"
+
+
+def _to_numpy(x):
+    return x.detach().cpu().numpy() if hasattr(x, "detach") else x
+
+
 class MAPPGLearner(Learner, abc.ABC):
     """Learner with a centralised-critic GAE pipeline and an aux-phase data buffer.
 
@@ -73,6 +81,29 @@ class MAPPGLearner(Learner, abc.ABC):
                 }
                 self._aux_buffer.setdefault(module_id, []).append(kept)
         return batch
+
+    @override(Learner)
+    def get_state(self, components=None, *, not_components=None, **kwargs):
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        if self._check_component(AUX_BUFFER_COMPONENT, components, not_components):
+            state[AUX_BUFFER_COMPONENT] = {
+                mid: [tree.map_structure(_to_numpy, chunk) for chunk in chunks]
+                for mid, chunks in self._aux_buffer.items()
+            }
+        return state
+
+    @override(Learner)
+    def set_state(self, state) -> None:
+        super().set_state(state)
+        if AUX_BUFFER_COMPONENT in state:
+            self._aux_buffer = {
+                mid: [tree.map_structure(self._to_tensor, chunk) for chunk in chunks]
+                for mid, chunks in state[AUX_BUFFER_COMPONENT].items()
+            }
+
+    @abc.abstractmethod
+    def _to_tensor(self, array):
+        """A numpy array from a checkpoint as a tensor on this learner's device."""
 
     def aux_buffer_size(self) -> Dict[str, int]:
         """Number of buffered sequences (rows of the padded batch) per module."""

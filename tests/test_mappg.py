@@ -228,3 +228,89 @@ def test_trains_with_remote_env_runners(num_env_runners):
     assert results[-1]["mappg"]["aux_phase_ran"] == 1.0
     assert results[-1]["num_env_steps_sampled_lifetime"] == 200
     assert runner_modules == [["shared_policy"]] * num_env_runners
+
+
+def test_restore_mid_cycle_keeps_aux_timing_t_k_and_buffered_data(tmp_path):
+    def config():
+        return tiny(aux_interval=3, md_t_end=0.5, md_anneal_timesteps=600)
+
+    straight = config().build_algo()
+    try:
+        expected = [straight.train() for _ in range(3)][-1]
+    finally:
+        straight.stop()
+
+    first = config().build_algo()
+    try:
+        first.train()
+        first.train()
+        first.save_to_path(str(tmp_path))
+    finally:
+        first.stop()
+    resumed = Algorithm.from_checkpoint(str(tmp_path))
+    try:
+        got = resumed.train()
+    finally:
+        resumed.stop()
+    assert got["training_iteration"] == expected["training_iteration"] == 3
+    assert got["mappg"]["aux_phase_ran"] == expected["mappg"]["aux_phase_ran"] == 1.0
+    assert got["mappg"]["md_beta"] == pytest.approx(expected["mappg"]["md_beta"])
+    # The phase trained on all three iterations' data, two of them from the checkpoint.
+    n = "aux_num_sequences"
+    assert got["learners"]["__all_modules__"][n] == expected["learners"]["__all_modules__"][n]
+
+
+FRESH_PROCESS_RESTORE = """
+import json, sys
+import numpy as np, torch
+from ray.rllib.algorithms.algorithm import Algorithm  # nothing from rllib_mappg first
+from ray.rllib.core.columns import Columns
+algo = Algorithm.from_checkpoint(sys.argv[1])
+inputs = np.load(sys.argv[2])
+module = algo.env_runner.module["shared_policy"]
+with torch.no_grad():
+    out = module.forward_inference({
+        Columns.OBS: {"obs": torch.as_tensor(inputs["obs"]), "state": torch.as_tensor(inputs["state"])},
+        Columns.STATE_IN: {"h": torch.as_tensor(inputs["h"])},
+    })[Columns.ACTION_DIST_INPUTS].numpy()
+steps = algo.metrics.peek(("env_runners", "num_env_steps_sampled_lifetime"))
+print(json.dumps({"out": out.tolist(), "iteration": algo.training_iteration,
+                  "md_beta": algo.config.md_beta(steps), "type": type(algo).__name__}))
+algo.stop()
+"""
+
+
+def test_restore_in_a_fresh_process_gives_identical_actor_and_schedule(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    algo = tiny(md_t_end=0.5, md_anneal_timesteps=400).build_algo()
+    try:
+        algo.train()
+        algo.train()
+        algo.save_to_path(str(tmp_path / "ckpt"))
+        module = algo.env_runner.module["shared_policy"]
+        rng = np.random.default_rng(0)
+        space = module.observation_space
+        inputs = {"obs": rng.normal(size=(3, 1) + space["obs"].shape).astype(np.float32),
+                  "state": rng.normal(size=(3, 1) + space["state"].shape).astype(np.float32),
+                  "h": rng.normal(size=(3, 16)).astype(np.float32)}
+        np.savez(tmp_path / "inputs.npz", **inputs)
+        with torch.no_grad():
+            expected = module.forward_inference({
+                Columns.OBS: {"obs": torch.as_tensor(inputs["obs"]), "state": torch.as_tensor(inputs["state"])},
+                Columns.STATE_IN: {"h": torch.as_tensor(inputs["h"])},
+            })[Columns.ACTION_DIST_INPUTS].numpy()
+        steps = algo.metrics.peek(("env_runners", "num_env_steps_sampled_lifetime"))
+        expected_beta = algo.config.md_beta(steps)
+    finally:
+        algo.stop()
+    proc = subprocess.run(
+        [sys.executable, "-c", FRESH_PROCESS_RESTORE, str(tmp_path / "ckpt"), str(tmp_path / "inputs.npz")],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    np.testing.assert_allclose(np.array(got["out"]), expected, rtol=0, atol=1e-6)
+    assert got["iteration"] == 2 and got["type"] == "MAPPG"
+    assert got["md_beta"] == pytest.approx(expected_beta)

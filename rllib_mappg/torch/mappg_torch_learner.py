@@ -82,6 +82,9 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
     critic loss pooled over every actor module's batch (all agents' steps score
     the same V(s)). Aux phase: :meth:`run_aux_phase`."""
 
+    def _to_tensor(self, array):
+        return torch.as_tensor(array, device=self._device)
+
     def _check_finite(self, value: torch.Tensor, what: str, module_id: ModuleID) -> None:
         if not torch.isfinite(value):
             raise FloatingPointError(
