@@ -18,9 +18,12 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import yaml
 
+#: Keys of one experiment in a tuned-example file.
+EXPERIMENT_KEYS = ("run", "env", "stop", "config", "num_samples")
 #: Algorithms ``run:`` may name.
 RUNNABLE = ("MAPPG", "MAPPO")
 DEFAULT_STORAGE = "~/ray_results"
+DEFAULT_CHECKPOINT_FREQ = 10
 
 
 class CLIError(Exception):
@@ -63,11 +66,11 @@ def load_experiments(path: str) -> Dict[str, Dict[str, Any]]:
     for name, exp in data.items():
         if not isinstance(exp, dict):
             raise CLIError(f"{path}: experiment {name!r} must be a mapping, got {type(exp).__name__}.")
-        unknown = set(exp) - {"run", "env", "stop", "config", "checkpoint_config"}
+        unknown = set(exp) - set(EXPERIMENT_KEYS)
         if unknown:
             raise CLIError(
                 f"{path}: experiment {name!r} has unknown key(s) {sorted(unknown)}; valid: "
-                "run, env, stop, config, checkpoint_config."
+                f"{', '.join(EXPERIMENT_KEYS)}."
             )
         if exp.get("run") not in RUNNABLE:
             raise CLIError(
@@ -77,20 +80,52 @@ def load_experiments(path: str) -> Dict[str, Dict[str, Any]]:
     return data
 
 
-def _is_search_space(value: Any) -> bool:
-    from ray.tune.search.sample import Domain
+#: YAML forms of Tune's search spaces besides ``grid_search``: ``{choice: [a, b]}``,
+#: ``{uniform: [low, high]}``, ``{loguniform: [low, high]}``, ``{randint: [low, high]}``.
+SAMPLERS = ("choice", "uniform", "loguniform", "randint")
 
-    return isinstance(value, Domain) or (isinstance(value, dict) and "grid_search" in value)
+
+def _sampler_kind(value: Any) -> Optional[str]:
+    if isinstance(value, dict) and len(value) == 1:
+        (key,) = value
+        if key in SAMPLERS:
+            return key
+    return None
+
+
+def resolve_search_spaces(config: Dict[str, Any]) -> Dict[str, Any]:
+    """Turns the YAML sampler forms into Tune domains (``grid_search`` stays as is)."""
+    from ray import tune
+
+    out = {}
+    for key, value in config.items():
+        kind = _sampler_kind(value)
+        if kind == "choice":
+            out[key] = tune.choice(list(value[kind]))
+        elif kind is not None:
+            args = value[kind]
+            if not (isinstance(args, list) and len(args) == 2):
+                raise CLIError(f"config.{key}: {{{kind}: [low, high]}} needs two numbers, got {args!r}.")
+            out[key] = getattr(tune, kind)(*args)
+        elif isinstance(value, dict) and "grid_search" not in value:
+            out[key] = resolve_search_spaces(value)
+        else:
+            out[key] = value
+    return out
 
 
 def _first_variant(config: Dict[str, Any]) -> Dict[str, Any]:
-    """The config with every search space replaced by one sample, for validation."""
+    """The config with every search space replaced by one value, for validation."""
     out = {}
     for key, value in config.items():
+        kind = _sampler_kind(value)
         if isinstance(value, dict) and "grid_search" in value:
             out[key] = value["grid_search"][0]
-        elif _is_search_space(value):
-            out[key] = value.sample()
+        elif kind == "choice":
+            out[key] = value[kind][0]
+        elif kind is not None:
+            low = value[kind][0]
+            out[key] = int(low) if kind == "randint" else low
         elif isinstance(value, dict):
             out[key] = _first_variant(value)
         else:
@@ -172,10 +207,13 @@ def _make_printer():
 
 
 def _count_variants(config: Dict[str, Any]) -> int:
+    """Trials per sample: the product of grid sizes (2 for any sampler, i.e. "many")."""
     n = 1
     for value in config.values():
         if isinstance(value, dict) and "grid_search" in value:
             n *= len(value["grid_search"])
+        elif _sampler_kind(value):
+            n *= 2
         elif isinstance(value, dict):
             n *= _count_variants(value)
     return n
@@ -188,7 +226,7 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
     from ray import tune
 
     algo_cls = _algo_classes()[exp["run"]]
-    param_space = dict(exp.get("config") or {})
+    param_space = resolve_search_spaces(dict(exp.get("config") or {}))
     if exp.get("env") is not None:
         param_space["env"] = exp["env"]
     stop = dict(exp.get("stop") or {})
@@ -201,7 +239,10 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
             "another --storage-path or experiment name; nothing there was touched."
         )
     ray.init(ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
-    printer = _make_printer()(many_trials=_count_variants(param_space) > 1)
+    num_samples = int(exp.get("num_samples", 1))
+    printer = _make_printer()(
+        many_trials=_count_variants(dict(exp.get("config") or {})) * num_samples > 1
+    )
     run_config = tune.RunConfig(
         name=name,
         storage_path=storage,
@@ -215,9 +256,24 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
     if resume and tune.Tuner.can_restore(experiment_dir):
         tuner = tune.Tuner.restore(experiment_dir, trainable=algo_cls, resume_errored=True)
     else:
-        tuner = tune.Tuner(algo_cls, param_space=param_space, run_config=run_config)
+        tuner = tune.Tuner(
+            algo_cls,
+            param_space=param_space,
+            tune_config=tune.TuneConfig(num_samples=num_samples),
+            run_config=run_config,
+        )
     results = tuner.fit()
     paths, status = [], 0
+    # A trial that neither failed nor reported done=True was interrupted (Ctrl+C).
+    unfinished = [r for r in results if r.error is None and not (r.metrics or {}).get("done")]
+    if unfinished:
+        print(
+            f"{name}: interrupted with {len(unfinished)} unfinished trial(s); "
+            f"continue with the same command plus --resume (trials restart from their last "
+            f"checkpoint, every --checkpoint-freq iterations).",
+            file=sys.stderr,
+        )
+        status = 130
     for result in results:
         if result.error is not None:
             status = 1
@@ -276,8 +332,10 @@ def build_parser() -> argparse.ArgumentParser:
     file_p.add_argument("--config", help="JSON config merged over the file's config")
     file_p.add_argument("--storage-path", default=DEFAULT_STORAGE,
                         help=f"Where Tune writes results (default {DEFAULT_STORAGE})")
-    file_p.add_argument("--checkpoint-freq", type=int, default=0,
-                        help="Checkpoint every N iterations (0: only at the end)")
+    file_p.add_argument("--checkpoint-freq", type=int, default=DEFAULT_CHECKPOINT_FREQ,
+                        help="Checkpoint every N iterations, and always at the end (0: only "
+                        f"at the end). Default {DEFAULT_CHECKPOINT_FREQ}; --resume continues "
+                        "from the last one")
     file_p.add_argument("--resume", action="store_true",
                         help="Continue an interrupted experiment in --storage-path")
     file_p.set_defaults(func=cmd_train_file)

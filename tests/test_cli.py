@@ -119,3 +119,58 @@ def test_train_file_end_to_end_writes_a_checkpoint(tmp_path):
     trial_dir = Path(ckpt[0]).parent
     for name in ("progress.csv", "result.json", "params.json"):
         assert (trial_dir / name).is_file()
+
+
+def test_grid_sweep_runs_two_trials_with_tune_outputs(tmp_path):
+    sweep = TINY.replace("aux_interval: 2", "aux_interval: {grid_search: [1, 2]}").replace(
+        "training_iteration: 2", "training_iteration: 1")
+    exe = Path(sys.executable).with_name("rllib")
+    proc = subprocess.run(
+        [str(exe), "train", "file", write(tmp_path, sweep), "--storage-path", str(tmp_path / "out")],
+        capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    trials = sorted(p for p in (tmp_path / "out" / "tiny-spread").iterdir() if p.is_dir())
+    assert len(trials) == 2
+    intervals = set()
+    for trial in trials:
+        for name in ("progress.csv", "result.json", "params.json"):
+            assert (trial / name).is_file(), name
+        assert list(trial.glob("events.out.tfevents*")), "no TensorBoard events"
+        assert list(trial.glob("checkpoint_*")), "no checkpoint"
+        intervals.add(json.loads((trial / "params.json").read_text())["aux_interval"])
+    assert intervals == {1, 2}
+    # One line per trial iteration, prefixed with the trial id.
+    assert len([l for l in proc.stdout.splitlines() if "] iter " in l]) == 2
+
+
+def test_samplers_in_yaml_become_tune_domains():
+    from ray.tune.search.sample import Domain
+
+    from rllib_mappg.cli import resolve_search_spaces
+
+    out = resolve_search_spaces({"lr": {"loguniform": [1e-4, 1e-3]}, "a": {"choice": [1, 2]},
+                                 "env_config": {"N": {"grid_search": [3, 6]}}, "b": 3})
+    assert isinstance(out["lr"], Domain) and isinstance(out["a"], Domain)
+    assert out["env_config"] == {"N": {"grid_search": [3, 6]}} and out["b"] == 3
+
+
+def test_interrupted_run_exits_130_and_resumes_from_its_checkpoint(tmp_path):
+    import signal
+
+    exp = write(tmp_path, TINY.replace("training_iteration: 2", "training_iteration: 4"))
+    cmd = [str(Path(sys.executable).with_name("rllib")), "train", "file", exp,
+           "--storage-path", str(tmp_path / "out"), "--checkpoint-freq", "1"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    for line in proc.stdout:
+        if line.startswith("iter    2"):
+            proc.send_signal(signal.SIGINT)
+            break
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err[-2000:]
+    assert "--resume" in err
+    resumed = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=600, env=env)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    iters = [int(l.split()[1]) for l in resumed.stdout.splitlines() if l.startswith("iter ")]
+    # Continued after its last checkpoint (iteration 1 or 2) instead of starting over.
+    assert iters and iters[0] >= 2 and iters[-1] == 4
