@@ -63,3 +63,15 @@ def test_readme_python_example_runs(tmp_path):
                           timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (tmp_path / "ckpt").is_dir()
+
+
+def test_readme_tune_example_runs(tmp_path):
+    import subprocess
+    import sys
+
+    code = [c for c in re.findall(r"```python\n(.*?)```", README, flags=re.S) if "tune.Tuner" in c][0]
+    code = code.replace("/tmp/mappg_tune", str(tmp_path / "tune"))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len([p for p in (tmp_path / "tune").glob("*/*") if p.is_dir()]) == 4
