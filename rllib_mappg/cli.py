@@ -339,6 +339,12 @@ def build_parser() -> argparse.ArgumentParser:
     file_p.add_argument("--resume", action="store_true",
                         help="Continue an interrupted experiment in --storage-path")
     file_p.set_defaults(func=cmd_train_file)
+
+    from rllib_mappg.evaluation import add_evaluate_arguments, cmd_evaluate
+
+    evaluate = sub.add_parser("evaluate", help="Evaluate a checkpoint in one process.")
+    add_evaluate_arguments(evaluate)
+    evaluate.set_defaults(func=cmd_evaluate)
     return parser
 
 

@@ -57,7 +57,7 @@ def test_readme_python_example_runs(tmp_path):
     import subprocess
     import sys
 
-    code = re.findall(r"```python\n(.*?)```", README, flags=re.S)[0]
+    code = [c for c in re.findall(r"```python\n(.*?)```", README, flags=re.S) if "save_to_path" in c][0]
     code = code.replace("/tmp/mappg_ckpt", str(tmp_path / "ckpt"))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=600, cwd=tmp_path)

@@ -1,0 +1,616 @@
+"""Evaluate a MAPPG / MAPPO checkpoint in this process, without Ray or env runners.
+
+``evaluate_checkpoint(path)`` rebuilds the checkpoint's env (``config.env`` and its
+``env_config``, optionally overridden), loads every actor module with
+``RLModule.from_checkpoint`` (the learner-only critic is not needed to act), and
+runs full episodes the way RLlib's multi-agent env runner acts:
+
+- agents are mapped to modules with the checkpoint config's ``policy_mapping_fn``
+  (once per agent per episode), and all agents sharing a module are batched into
+  one forward pass per step;
+- stateful modules (the package's GRU actor) get ``STATE_IN`` from
+  ``module.get_initial_state()`` at the start of every episode and their own
+  ``STATE_OUT`` after that, with a time axis of length 1 on the inputs;
+- ``explore=False`` (greedy): ``forward_inference``, then
+  ``get_inference_action_dist_cls().from_logits(...).to_deterministic().sample()``
+  (argmax for Categorical, the mean for a diagonal Gaussian), as RLlib's
+  ``GetActions`` connector does; ``explore=True``: ``forward_exploration`` and a
+  sample of ``get_exploration_action_dist_cls()``;
+- actions go to the env as RLlib's ``NormalizeAndClipActions`` connector sends
+  them: with ``config.normalize_actions`` (RLlib's default) Box actions are
+  unsquashed from [-1, 1] to the space's bounds (and clipped), else with
+  ``config.clip_actions`` they are clipped; Discrete actions pass unchanged.
+
+Episode ``i`` resets the env with ``seed + i`` and seeds torch's sampling with
+``seed + i`` (in a forked RNG, so the caller's torch RNG state is untouched): the
+same checkpoint, seed and options give the same returns.
+
+Team return: every agent of the package's envs receives the team reward, so the
+team return of an episode is one agent's return; it is computed as the sum of all
+agents' returns divided by the number of agents, exactly as
+``TeamReturnCallback`` logs ``team_episode_return_mean`` during training.
+
+The CLI half (``add_evaluate_arguments``, ``cmd_evaluate``) backs ``rllib evaluate``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import pickle
+import sys
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Tuple
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "load_checkpoint_config",
+    "load_actor_modules",
+    "evaluate_checkpoint",
+    "add_evaluate_arguments",
+    "cmd_evaluate",
+]
+
+_CHECKPOINT_JSON = "rllib_checkpoint.json"
+_CTOR_FILE = "class_and_ctor_args.pkl"
+_MODULES_SUBDIR = os.path.join("learner_group", "learner", "rl_module")
+
+
+# --------------------------------------------------------------------- loading
+def _checkpoint_dir(path: Any) -> Path:
+    p = Path(os.path.abspath(os.path.expanduser(str(path))))
+    if not p.exists():
+        raise FileNotFoundError(
+            f"No such checkpoint: {p} does not exist. Pass an RLlib algorithm checkpoint "
+            "directory, e.g. <storage-path>/<experiment>/<trial>/checkpoint_000000 or the "
+            "directory given to algo.save_to_path()."
+        )
+    return p
+
+
+def _not_a_checkpoint(p: Path, missing: str) -> ValueError:
+    hint = ""
+    if p.is_dir():
+        # A Tune experiment or trial directory: name the checkpoints below it
+        # (three levels at most, so a large directory is not crawled).
+        found = sorted(
+            str(c) for pattern in ("checkpoint_*", "*/checkpoint_*", "*/*/checkpoint_*")
+            for c in p.glob(pattern) if (c / _CHECKPOINT_JSON).is_file()
+        )
+        if found:
+            shown = ", ".join(found[-3:])
+            hint = f" Checkpoints found below it: {shown}{' ...' if len(found) > 3 else ''}."
+    # A directory inside a checkpoint (e.g. its learner_group/ or a module dir).
+    for parent in p.parents:
+        if (parent / _CHECKPOINT_JSON).is_file():
+            hint += f" It lies inside the checkpoint {parent}: pass that directory."
+            break
+    return ValueError(
+        f"{p} is not an RLlib algorithm checkpoint: {missing} is missing. A checkpoint "
+        "directory holds rllib_checkpoint.json and class_and_ctor_args.pkl, e.g. "
+        f".../<trial>/checkpoint_000000 (Tune) or the directory given to "
+        f"algo.save_to_path().{hint}"
+    )
+
+
+def _read_checkpoint(path: Any) -> Tuple[Path, type, Any]:
+    """(checkpoint dir, algorithm class, config) of an MAPPG/MAPPO checkpoint."""
+    from rllib_mappg.mappg import MAPPG
+
+    p = _checkpoint_dir(path)
+    if not p.is_dir():
+        raise _not_a_checkpoint(p, f"{_CHECKPOINT_JSON} (it is a file, not a directory)")
+    for name in (_CHECKPOINT_JSON, _CTOR_FILE):
+        if not (p / name).is_file():
+            raise _not_a_checkpoint(p, name)
+    try:
+        meta = json.loads((p / _CHECKPOINT_JSON).read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{p / _CHECKPOINT_JSON} is not readable JSON: {e}") from None
+    if isinstance(meta, dict) and meta.get("type") not in (None, "Algorithm"):
+        raise ValueError(
+            f"{p} is an RLlib checkpoint of a {meta.get('type')}, not of an algorithm; "
+            "pass the algorithm checkpoint directory (the one holding algorithm_state.pkl)."
+        )
+    try:
+        with open(p / _CTOR_FILE, "rb") as f:
+            ctor_info = pickle.load(f)
+        algo_cls = ctor_info["class"]
+        args = ctor_info["ctor_args_and_kwargs"][0]
+        config = args[0] if isinstance(args, (list, tuple)) else args
+    except Exception as e:  # unpickling runs arbitrary imports; report any failure
+        raise ValueError(
+            f"Cannot read {p / _CTOR_FILE} ({type(e).__name__}: {e}); was the checkpoint "
+            "written with another Python, Ray or rllib_mappg version?"
+        ) from None
+    if not (isinstance(algo_cls, type) and issubclass(algo_cls, MAPPG)):
+        name = getattr(algo_cls, "__name__", repr(algo_cls))
+        module = getattr(algo_cls, "__module__", "?")
+        raise ValueError(
+            f"{p} is a checkpoint of {name} ({module}.{name}), not of MAPPG or MAPPO; "
+            "this evaluator only runs MAPPG/MAPPO checkpoints. For other algorithms use "
+            f"ray.rllib.algorithms.algorithm.Algorithm.from_checkpoint({str(p)!r}).evaluate()."
+        )
+    default = algo_cls.get_default_config()
+    if isinstance(config, dict):
+        # As Algorithm.__init__ does: a full state dict carries its config class.
+        config = default.from_state(config) if "class" in config else default.update_from_dict(config)
+    elif not isinstance(config, type(default)):
+        config = default.update_from_dict(config.to_dict())
+    return p, algo_cls, config
+
+
+def load_checkpoint_config(path: Any):
+    """The :class:`MAPPGConfig` (or ``MAPPOConfig``) stored in an algorithm checkpoint.
+
+    Reads only ``rllib_checkpoint.json`` and ``class_and_ctor_args.pkl``; starts
+    no Ray cluster and builds nothing.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: ``path`` is not an RLlib algorithm checkpoint directory (the
+            message names the missing file), or it is one of another algorithm
+            than MAPPG/MAPPO (the message names that class).
+    """
+    return _read_checkpoint(path)[2]
+
+
+def _module_ids(p: Path) -> list[str]:
+    from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+
+    root = p / _MODULES_SUBDIR
+    if not root.is_dir():
+        raise _not_a_checkpoint(p, _MODULES_SUBDIR)
+    ids = sorted(
+        d.name for d in root.iterdir()
+        if d.is_dir() and d.name != CRITIC_MODULE_ID and (d / _CTOR_FILE).is_file()
+    )
+    if not ids:
+        raise ValueError(f"{root} holds no actor module (only the critic, or nothing).")
+    return ids
+
+
+def load_actor_modules(path: Any) -> Dict[str, Any]:
+    """Every actor module of a MAPPG/MAPPO checkpoint, by module id (critic excluded).
+
+    Each one comes from ``RLModule.from_checkpoint(<path>/learner_group/learner/
+    rl_module/<module_id>)``, the learner's copy of the weights (the newest ones).
+    Needs no Ray cluster. Raises like :func:`load_checkpoint_config`.
+    """
+    return _load_modules(_read_checkpoint(path)[0])
+
+
+def _load_modules(p: Path) -> Dict[str, Any]:
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    import torch
+
+    modules = {}
+    # Building a module draws its (then overwritten) initial weights from torch's
+    # global RNG: leave the caller's RNG state as it was.
+    with torch.random.fork_rng(devices=[]):
+        for mid in _module_ids(p):
+            module = RLModule.from_checkpoint(str(p / _MODULES_SUBDIR / mid))
+            if hasattr(module, "eval"):
+                module.eval()
+            modules[mid] = module
+    return modules
+
+
+# ------------------------------------------------------------------ evaluation
+def _build_env(env: Any, env_config: Dict[str, Any]):
+    from rllib_mappg.envs import ENV_CREATORS, make_env
+
+    if isinstance(env, str) and env in ENV_CREATORS:
+        return make_env(env, env_config)
+    # Another registered env name (register_env) or an env class.
+    from rllib_mappg.mappg import _make_env
+
+    return _make_env(env, env_config)
+
+
+def _local_space(space: Any) -> Any:
+    """The part of an observation space that acting reads (``obs`` of Dict(obs, state))."""
+    import gymnasium as gym
+
+    if isinstance(space, gym.spaces.Dict) and "obs" in space.spaces and "state" in space.spaces:
+        return space["obs"]
+    return space
+
+
+def _check_spaces(env: Any, agent: str, module_id: str, module: Any) -> None:
+    env_obs = _local_space(env.get_observation_space(agent))
+    mod_obs = _local_space(module.observation_space)
+    if getattr(env_obs, "shape", None) != getattr(mod_obs, "shape", None):
+        raise ValueError(
+            f"Agent {agent!r} observes {env_obs} in this env, but module {module_id!r} was "
+            f"trained on {mod_obs}: the env_config override changes what the agents observe. "
+            "Evaluate with the checkpoint's agent count and observation settings."
+        )
+    env_act = env.get_action_space(agent)
+    if env_act != module.action_space:
+        raise ValueError(
+            f"Agent {agent!r} has action space {env_act} in this env, but module "
+            f"{module_id!r} was trained with {module.action_space}."
+        )
+
+
+def _stats(values: list) -> Dict[str, float]:
+    a = np.asarray(values, dtype=np.float64)
+    return {"mean": float(a.mean()), "std": float(a.std()), "min": float(a.min()),
+            "max": float(a.max())}
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return repr(value)
+
+
+class _Actor:
+    """Acts for every agent mapped to one module: one batched forward pass per step."""
+
+    def __init__(self, module: Any, action_space: Any, explore: bool,
+                 normalize_actions: bool, clip_actions: bool):
+        from ray.rllib.utils.spaces.space_utils import get_base_struct_from_space
+
+        self.module = module
+        self.explore = explore
+        self.stateful = module.is_stateful()
+        self.normalize = bool(normalize_actions)
+        self.clip = bool(clip_actions)
+        self.space_struct = get_base_struct_from_space(action_space)
+        if explore:
+            self.dist_cls = module.get_exploration_action_dist_cls()
+            self.forward = module.forward_exploration
+        else:
+            self.dist_cls = module.get_inference_action_dist_cls()
+            self.forward = module.forward_inference
+
+    def initial_state(self) -> Any:
+        return self.module.get_initial_state()
+
+    def act(self, observations: list, states: list) -> Tuple[list, list]:
+        """Env actions and next states for a list of agents' observations and states."""
+        import torch
+        import tree
+        from ray.rllib.core.columns import Columns
+        from ray.rllib.utils.spaces.space_utils import clip_action, unsquash_action
+
+        def batch(items: list, time_axis: bool) -> Any:
+            stacked = tree.map_structure(lambda *xs: np.stack(xs), *items)
+            return tree.map_structure(
+                lambda x: torch.from_numpy(x[:, None] if time_axis else x), stacked
+            )
+
+        inputs = {Columns.OBS: batch(observations, self.stateful)}
+        if self.stateful:
+            inputs[Columns.STATE_IN] = batch(states, False)
+        with torch.no_grad():
+            out = self.forward(inputs)
+            logits = out[Columns.ACTION_DIST_INPUTS]
+            if self.stateful:
+                logits = logits[:, 0]
+            dist = self.dist_cls.from_logits(logits)
+            if not self.explore:
+                dist = dist.to_deterministic()
+            actions = tree.map_structure(lambda t: t.cpu().numpy(), dist.sample())
+        if self.stateful:
+            state_out = tree.map_structure(lambda t: t.cpu().numpy(), out[Columns.STATE_OUT])
+            next_states = [tree.map_structure(lambda x, i=i: x[i], state_out)
+                           for i in range(len(observations))]
+        else:
+            next_states = states
+        env_actions = []
+        for i in range(len(observations)):
+            action = tree.map_structure(lambda x, i=i: x[i], actions)
+            # What RLlib's NormalizeAndClipActions connector sends to the env.
+            if self.normalize:
+                action = unsquash_action(action, self.space_struct)
+            elif self.clip:
+                action = clip_action(action, self.space_struct)
+            env_actions.append(action)
+        return env_actions, next_states
+
+
+def evaluate_checkpoint(
+    path: Any,
+    *,
+    episodes: int = 10,
+    explore: bool = False,
+    env_config: Optional[Mapping[str, Any]] = None,
+    seed: int = 0,
+) -> Dict[str, Any]:
+    """Runs ``episodes`` full episodes of a MAPPG/MAPPO checkpoint in this process.
+
+    Args:
+        path: The algorithm checkpoint directory (``algo.save_to_path`` or Tune's
+            ``checkpoint_00000N``). Nothing is written there.
+        episodes: Number of episodes (>= 1).
+        explore: False: greedy actions (the distribution's deterministic action);
+            True: sampled actions (``forward_exploration``), as in training.
+        env_config: Keys merged over the checkpoint's ``env_config`` (e.g.
+            ``{"max_cycles": 50}``); they must not change the agents' spaces.
+        seed: Episode ``i`` resets the env with ``seed + i`` and seeds torch's
+            action sampling with ``seed + i``.
+
+    Returns:
+        A JSON-serialisable dict: ``checkpoint``, ``algorithm``, ``env``,
+        ``env_config`` (the one used), ``episodes``, ``explore``, ``seed``,
+        ``team_return`` and ``episode_length`` (each ``{"mean", "std", "min",
+        "max"}``; std is the population std), ``returns`` and ``lengths`` (per
+        episode, in order). Team return = one agent's return (see module doc).
+
+    Raises:
+        FileNotFoundError, ValueError: bad path / not a MAPPG checkpoint (see
+            :func:`load_checkpoint_config`), a bad ``env_config`` (the env adapters
+            name unknown keys and scenarios), or spaces that no longer match.
+    """
+    import torch
+
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be an int >= 1, got {episodes!r}.")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0, got {seed!r}.")
+    if env_config is not None and not isinstance(env_config, Mapping):
+        raise ValueError(f"env_config must be a mapping, got {env_config!r}.")
+
+    p, algo_cls, config = _read_checkpoint(path)
+    if config.env is None:
+        raise ValueError(f"The config stored in {p} names no env.")
+    for attr in ("_env_to_module_connector", "_module_to_env_connector"):
+        if getattr(config, attr, None) is not None:
+            logger.warning(
+                "The checkpoint's config has a custom %s; this evaluator feeds raw env "
+                "observations to the modules and does not apply it.", attr.lstrip("_"))
+    merged_env_config = dict(config.env_config or {})
+    merged_env_config.update(env_config or {})
+    modules = _load_modules(p)
+    mapping_fn = config.policy_mapping_fn
+
+    env = _build_env(config.env, merged_env_config)
+    actors: Dict[str, _Actor] = {}
+    returns, lengths = [], []
+    try:
+        agents = list(env.possible_agents)
+        agent_module: Dict[str, str] = {}
+        for agent in agents:
+            mid = mapping_fn(agent, None)
+            if mid not in modules:
+                raise ValueError(
+                    f"policy_mapping_fn maps agent {agent!r} to module {mid!r}, but the "
+                    f"checkpoint holds the actor modules {sorted(modules)}."
+                )
+            _check_spaces(env, agent, mid, modules[mid])
+            agent_module[agent] = mid
+        with torch.random.fork_rng(devices=[]):
+            for ep in range(int(episodes)):
+                torch.manual_seed(int(seed) + ep)
+                ep_return, ep_len = _run_episode(
+                    env, int(seed) + ep, agent_module, modules, actors, explore, config
+                )
+                returns.append(ep_return)
+                lengths.append(ep_len)
+    finally:
+        env.close()
+
+    env_name = config.env if isinstance(config.env, str) else getattr(
+        config.env, "__qualname__", repr(config.env))
+    return {
+        "checkpoint": str(p),
+        "algorithm": algo_cls.__name__,
+        "env": env_name,
+        "env_config": _jsonable(merged_env_config),
+        "episodes": int(episodes),
+        "explore": bool(explore),
+        "seed": int(seed),
+        "team_return": _stats(returns),
+        "episode_length": _stats(lengths),
+        "returns": [float(r) for r in returns],
+        "lengths": [int(n) for n in lengths],
+    }
+
+
+def _run_episode(env, env_seed, agent_module, modules, actors, explore, config):
+    """One episode; returns (team return, length in env steps)."""
+    obs, _ = env.reset(seed=env_seed)
+    states: Dict[str, Any] = {}
+    agent_returns: Dict[str, float] = {}
+    done_agents: set = set()
+    length = 0
+    while True:
+        by_module: Dict[str, list] = {}
+        for agent in obs:
+            if agent in done_agents:
+                continue
+            if agent not in agent_module:  # an agent that joined mid-run
+                mid = config.policy_mapping_fn(agent, None)
+                if mid not in modules:
+                    raise ValueError(f"policy_mapping_fn maps agent {agent!r} to unknown module {mid!r}.")
+                agent_module[agent] = mid
+            by_module.setdefault(agent_module[agent], []).append(agent)
+        actions = {}
+        for mid, group in by_module.items():
+            actor = actors.get(mid)
+            if actor is None:
+                space = env.get_action_space(group[0])
+                actor = actors[mid] = _Actor(
+                    modules[mid], space, explore,
+                    getattr(config, "normalize_actions", True),
+                    getattr(config, "clip_actions", False),
+                )
+            for agent in group:
+                if agent not in states:
+                    states[agent] = actor.initial_state()
+            acts, next_states = actor.act([obs[a] for a in group], [states[a] for a in group])
+            for agent, act, st in zip(group, acts, next_states):
+                actions[agent] = act
+                states[agent] = st
+        if not actions:
+            # Every agent that observed something is done, but the env did not end
+            # the episode: stop rather than loop forever.
+            break
+        obs, rewards, terminateds, truncateds, _ = env.step(actions)
+        length += 1
+        for agent, reward in rewards.items():
+            agent_returns[agent] = agent_returns.get(agent, 0.0) + float(reward)
+        if terminateds.get("__all__") or truncateds.get("__all__"):
+            break
+        for agent in set(terminateds) | set(truncateds):
+            if agent != "__all__" and (terminateds.get(agent) or truncateds.get(agent)):
+                done_agents.add(agent)
+    n_agents = max(1, len(agent_returns))
+    return sum(agent_returns.values()) / n_agents, length
+
+
+# ------------------------------------------------------------------------- CLI
+def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
+    """Adds ``rllib evaluate``'s arguments; wire with ``set_defaults(func=cmd_evaluate)``."""
+    parser.add_argument("checkpoint", help="Algorithm checkpoint directory, e.g. "
+                        ".../<trial>/checkpoint_000000 (never written to)")
+    parser.add_argument("--episodes", type=int, default=10, metavar="N",
+                        help="Number of episodes (default 10)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--explore", dest="explore", action="store_true",
+                      help="Sample actions from the policy distribution")
+    mode.add_argument("--no-explore", dest="explore", action="store_false",
+                      help="Greedy (deterministic) actions (the default)")
+    parser.set_defaults(explore=False)
+    parser.add_argument("--env-config", metavar="JSON",
+                        help="JSON object merged over the checkpoint's env_config, e.g. "
+                        "'{\"max_cycles\": 50}'")
+    parser.add_argument("--output", metavar="FILE.json",
+                        help="Write the full results (per-episode returns and lengths) as JSON")
+    parser.add_argument("--force", action="store_true",
+                        help="Overwrite --output if it exists")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="Episode i resets the env with seed + i (default 0)")
+
+
+def _json_object(text: Optional[str], flag: str) -> Dict[str, Any]:
+    from rllib_mappg.cli import CLIError
+
+    if text is None:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise CLIError(f"{flag} is not valid JSON ({e.msg} at position {e.pos}): {text!r}. "
+                       "Quote it for the shell, e.g. --env-config '{\"max_cycles\": 50}'.")
+    if not isinstance(value, dict):
+        raise CLIError(f"{flag} must be a JSON object, e.g. '{{\"max_cycles\": 50}}', got {text!r}.")
+    return value
+
+
+def _is_within(path: Path, root: Path) -> bool:
+    try:
+        path.relative_to(root)
+        return True
+    except ValueError:
+        return False
+
+
+def summary_lines(result: Mapping[str, Any]) -> list[str]:
+    """The human-readable summary ``rllib evaluate`` prints."""
+    mode = "explore (sampled actions)" if result["explore"] else "greedy"
+    r, n = result["team_return"], result["episode_length"]
+    return [
+        f"{result['algorithm']} checkpoint {result['checkpoint']}",
+        f"env {result['env']} {json.dumps(result['env_config'], sort_keys=True)}",
+        f"{result['episodes']} episodes, {mode}, seeds {result['seed']}.."
+        f"{result['seed'] + result['episodes'] - 1}",
+        f"team return     mean {r['mean']:10.3f}  std {r['std']:9.3f}  "
+        f"min {r['min']:10.3f}  max {r['max']:10.3f}",
+        f"episode length  mean {n['mean']:10.1f}  std {n['std']:9.1f}  "
+        f"min {n['min']:10.0f}  max {n['max']:10.0f}",
+    ]
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """``rllib evaluate``: prints a summary, writes JSON with ``--output``. Returns 0.
+
+    User errors raise ``rllib_mappg.cli.CLIError`` (exit status 2), before any
+    episode runs where possible. Never writes into the checkpoint directory; an
+    existing ``--output`` is kept unless ``--force`` is given.
+    """
+    from rllib_mappg.cli import CLIError
+
+    env_config = _json_object(args.env_config, "--env-config")
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be >= 1, got {args.episodes}.")
+    if args.seed < 0:
+        raise CLIError(f"--seed must be >= 0, got {args.seed}.")
+    try:
+        ckpt = _read_checkpoint(args.checkpoint)[0]
+    except (FileNotFoundError, ValueError) as e:
+        raise CLIError(str(e))
+
+    output = None
+    if args.output:
+        output = Path(os.path.abspath(os.path.expanduser(args.output)))
+        if _is_within(output, ckpt.resolve()) or _is_within(output, ckpt):
+            raise CLIError(
+                f"--output {output} lies inside the checkpoint directory {ckpt}; the "
+                "evaluator never writes there. Choose a path outside it."
+            )
+        if output.is_dir():
+            raise CLIError(f"--output {output} is a directory; give a file name such as eval.json.")
+        if output.exists() and not getattr(args, "force", False):
+            raise CLIError(
+                f"--output {output} already exists and was left unchanged; pass --force "
+                "to overwrite it, or choose another file."
+            )
+        if not output.parent.is_dir():
+            raise CLIError(f"--output {output}: the directory {output.parent} does not exist.")
+
+    try:
+        result = evaluate_checkpoint(
+            ckpt, episodes=args.episodes, explore=args.explore,
+            env_config=env_config or None, seed=args.seed,
+        )
+    except (FileNotFoundError, ValueError) as e:
+        hint = ""
+        if env_config:
+            hint = (f" (--env-config {json.dumps(env_config)} was merged over the "
+                    "checkpoint's env_config: fix or drop it.)")
+        raise CLIError(f"{e}{hint}")
+
+    for line in summary_lines(result):
+        print(line, flush=True)
+    if output is not None:
+        tmp = output.with_name(f".{output.name}.tmp{os.getpid()}")
+        try:
+            tmp.write_text(json.dumps(result, indent=2) + "\n")
+            os.replace(tmp, output)
+        except OSError as e:
+            tmp.unlink(missing_ok=True)
+            raise CLIError(f"Cannot write --output {output}: {e.strerror or e}")
+        print(f"Wrote {output}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # python -m rllib_mappg.evaluation CHECKPOINT ...
+    _parser = argparse.ArgumentParser(prog="python -m rllib_mappg.evaluation",
+                                      description="Evaluate a MAPPG/MAPPO checkpoint.")
+    add_evaluate_arguments(_parser)
+    _args = _parser.parse_args()
+    from rllib_mappg.cli import CLIError as _CLIError
+
+    try:
+        sys.exit(cmd_evaluate(_args))
+    except _CLIError as _e:
+        print(f"rllib evaluate: error: {_e}", file=sys.stderr)
+        sys.exit(2)

@@ -1,0 +1,377 @@
+"""Checkpoint evaluation in one process, `rllib evaluate`, and deploying one actor."""
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from rllib_mappg import MAPPGConfig
+from rllib_mappg.callbacks import TEAM_RETURN_KEY
+from rllib_mappg.cli import CLIError
+from rllib_mappg.evaluation import (
+    _Actor,
+    add_evaluate_arguments,
+    cmd_evaluate,
+    evaluate_checkpoint,
+    load_actor_modules,
+    load_checkpoint_config,
+)
+from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
+from tests.test_mappg import params, tiny
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+RESULT_KEYS = {"checkpoint", "algorithm", "env", "env_config", "episodes", "explore", "seed",
+               "team_return", "episode_length", "returns", "lengths"}
+STAT_KEYS = {"mean", "std", "min", "max"}
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """A MAPPG checkpoint of Spread-3 after one tiny training iteration."""
+    path = tmp_path_factory.mktemp("mappg") / "checkpoint_000000"
+    algo = tiny().build_algo()
+    try:
+        algo.train()
+        algo.save_to_path(str(path))
+    finally:
+        algo.stop()
+    return path
+
+
+@pytest.fixture(scope="module")
+def ppo_checkpoint(tmp_path_factory):
+    from ray.rllib.algorithms.ppo import PPOConfig
+
+    path = tmp_path_factory.mktemp("ppo") / "checkpoint_000000"
+    algo = (
+        PPOConfig().environment("CartPole-v1").env_runners(num_env_runners=0)
+        .training(train_batch_size_per_learner=64, minibatch_size=32, num_epochs=1)
+        .build_algo()
+    )
+    try:
+        algo.save_to_path(str(path))
+    finally:
+        algo.stop()
+    return path
+
+
+def snapshot(root: Path):
+    return {str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns)
+            for p in sorted(root.rglob("*"))}
+
+
+def run_subprocess(code: str, cwd: Path) -> subprocess.CompletedProcess:
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, cwd=cwd)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+# ------------------------------------------------------------------- python API
+def test_greedy_evaluation_is_repeatable_and_well_formed(checkpoint):
+    first = evaluate_checkpoint(checkpoint, episodes=3, seed=5)
+    again = evaluate_checkpoint(str(checkpoint), episodes=3, seed=5)
+    assert first["returns"] == again["returns"]
+    assert set(first) == RESULT_KEYS
+    assert json.loads(json.dumps(first)) == first
+    assert first["checkpoint"] == str(checkpoint)
+    assert first["algorithm"] == "MAPPG" and first["env"] == "mpe"
+    assert first["env_config"] == {"scenario": "simple_spread_v3", "N": 3}
+    assert (first["episodes"], first["explore"], first["seed"]) == (3, False, 5)
+    assert first["lengths"] == [25, 25, 25]  # Spread's max_cycles
+    assert all(isinstance(r, float) for r in first["returns"]) and len(first["returns"]) == 3
+    for key in ("team_return", "episode_length"):
+        assert set(first[key]) == STAT_KEYS
+        assert all(isinstance(v, float) for v in first[key].values())
+    returns = np.array(first["returns"])
+    assert first["team_return"]["mean"] == pytest.approx(np.mean(returns))
+    assert first["team_return"]["std"] == pytest.approx(np.std(returns))
+    assert (first["team_return"]["min"], first["team_return"]["max"]) == (returns.min(), returns.max())
+    assert first["episode_length"] == {"mean": 25.0, "std": 0.0, "min": 25.0, "max": 25.0}
+    # Episode i is seeded with seed + i, so shifted runs share episodes.
+    shifted = evaluate_checkpoint(checkpoint, episodes=2, seed=6)
+    assert shifted["returns"] == first["returns"][1:]
+    assert len(set(first["returns"])) == 3
+
+
+def test_explore_samples_actions_reproducibly_without_touching_torch_rng(checkpoint):
+    greedy = evaluate_checkpoint(checkpoint, episodes=2, seed=0)
+    rng = torch.get_rng_state()
+    explore = evaluate_checkpoint(checkpoint, episodes=2, seed=0, explore=True)
+    assert torch.equal(rng, torch.get_rng_state())
+    assert explore["explore"] is True and explore["lengths"] == [25, 25]
+    assert explore["returns"] != greedy["returns"]
+    assert evaluate_checkpoint(checkpoint, episodes=2, seed=0, explore=True)["returns"] == explore["returns"]
+
+
+def test_env_config_override_is_merged_over_the_checkpoints(checkpoint):
+    result = evaluate_checkpoint(checkpoint, episodes=2, env_config={"max_cycles": 10})
+    assert result["lengths"] == [10, 10]
+    assert result["env_config"] == {"scenario": "simple_spread_v3", "N": 3, "max_cycles": 10}
+    # The checkpoint itself is not changed by the override.
+    assert load_checkpoint_config(checkpoint).env_config == {"scenario": "simple_spread_v3", "N": 3}
+
+
+@pytest.mark.parametrize("override,match", [
+    ({"N": 4}, "observes .*trained on"),
+    ({"max_cyles": 10}, r"Unknown env_config key.*max_cyles"),
+    ({"scenario": "simple_tag_v3"}, "Unknown MPE scenario"),
+])
+def test_bad_env_config_override_is_rejected(checkpoint, override, match):
+    with pytest.raises(ValueError, match=match):
+        evaluate_checkpoint(checkpoint, episodes=1, env_config=override)
+
+
+def test_load_config_and_actor_modules(checkpoint):
+    config = load_checkpoint_config(checkpoint)
+    assert isinstance(config, MAPPGConfig)
+    assert config.env == "mpe" and config.policy_mapping_fn("agent_2", None) == "shared_policy"
+    modules = load_actor_modules(checkpoint)
+    assert set(modules) == {"shared_policy"}  # the critic is excluded
+    assert CRITIC_MODULE_ID not in modules
+    assert isinstance(modules["shared_policy"], MAPPGActorTorchRLModule)
+
+
+def test_bad_paths_say_what_is_wrong(checkpoint, ppo_checkpoint, tmp_path):
+    with pytest.raises(FileNotFoundError, match="No such checkpoint"):
+        load_checkpoint_config(tmp_path / "missing")
+    with pytest.raises(ValueError, match="rllib_checkpoint.json is missing.*checkpoint_000000"):
+        load_checkpoint_config(tmp_path)
+    with pytest.raises(ValueError, match=f"inside the checkpoint {re.escape(str(checkpoint))}"):
+        load_checkpoint_config(checkpoint / "learner_group")
+    with pytest.raises(ValueError, match="checkpoint of PPO"):
+        load_checkpoint_config(ppo_checkpoint)
+    with pytest.raises(ValueError, match="checkpoint of PPO"):
+        evaluate_checkpoint(ppo_checkpoint, episodes=1)
+
+
+def _box_actor(bias, normalize_actions, clip_actions):
+    obs_space = gym.spaces.Dict({"obs": gym.spaces.Box(-1, 1, (3,), np.float32),
+                                 "state": gym.spaces.Box(-1, 1, (5,), np.float32)})
+    act_space = gym.spaces.Box(0.0, 4.0, (2,), np.float32)
+    module = MAPPGActorTorchRLModule(observation_space=obs_space, action_space=act_space,
+                                     model_config={"gru_hidden": 8, "hidden": [8], "input_size": 8})
+    with torch.no_grad():  # greedy action = the Gaussian mean = the head's bias
+        module._pi_head.weight.zero_()
+        module._pi_head.bias.copy_(torch.tensor(bias))
+    actor = _Actor(module, act_space, False, normalize_actions, clip_actions)
+    obs = [obs_space.sample() for _ in range(3)]
+    actions, states = actor.act(obs, [actor.initial_state() for _ in obs])
+    assert len(states) == 3 and states[0]["h"].shape == (8,)
+    return np.stack(actions)
+
+
+@pytest.mark.parametrize("normalize,clip,expected", [
+    (True, False, [3.0, 0.0]),    # low + (a + 1) (high - low) / 2, then clipped
+    (True, True, [3.0, 0.0]),     # normalize_actions wins, as in RLlib's connector
+    (False, True, [0.5, 0.0]),    # clipped into [0, 4]
+    (False, False, [0.5, -3.0]),  # sent as computed
+])
+def test_box_actions_are_unsquashed_or_clipped_like_rllibs_env_runner(normalize, clip, expected):
+    actions = _box_actor([0.5, -3.0], normalize, clip)
+    np.testing.assert_allclose(actions, np.tile(expected, (3, 1)), atol=1e-6)
+
+
+# --------------------------------------------------------------------------- CLI
+def run_cli(capsys, *argv):
+    parser = argparse.ArgumentParser(prog="rllib evaluate")
+    add_evaluate_arguments(parser)
+    args = parser.parse_args([str(a) for a in argv])
+    try:
+        code = cmd_evaluate(args)
+    except CLIError as e:  # what rllib_mappg.cli.main does
+        print(f"rllib: error: {e}", file=sys.stderr)
+        code = 2
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_cli_prints_summary_and_writes_json(checkpoint, tmp_path, capsys):
+    before = snapshot(checkpoint)
+    out_file = tmp_path / "eval.json"
+    code, out, err = run_cli(capsys, checkpoint, "--episodes", 2, "--seed", 3, "--output", out_file)
+    assert code == 0, err
+    data = json.loads(out_file.read_text())
+    assert data == evaluate_checkpoint(checkpoint, episodes=2, seed=3)
+    assert "2 episodes, greedy" in out and "team return" in out and "episode length" in out
+    for stat in ("mean", "std", "min", "max"):
+        assert stat in out
+    assert f"{data['team_return']['mean']:.3f}" in out
+    assert str(out_file) in out
+    code, out, _ = run_cli(capsys, checkpoint, "--episodes", 1, "--explore",
+                           "--env-config", '{"max_cycles": 10}')
+    assert code == 0 and "explore" in out and "10.0" in out
+    assert snapshot(checkpoint) == before  # nothing written into the checkpoint
+
+
+def test_cli_keeps_an_existing_output_unless_forced(checkpoint, tmp_path, capsys):
+    out_file = tmp_path / "eval.json"
+    out_file.write_text("precious")
+    code, _, err = run_cli(capsys, checkpoint, "--episodes", 1, "--output", out_file)
+    assert code == 2 and "already exists" in err and "--force" in err
+    assert out_file.read_text() == "precious"
+    code, _, err = run_cli(capsys, checkpoint, "--episodes", 1, "--output", out_file, "--force")
+    assert code == 0, err
+    assert json.loads(out_file.read_text())["episodes"] == 1
+
+
+def test_cli_refuses_to_write_into_the_checkpoint(checkpoint, capsys):
+    before = snapshot(checkpoint)
+    code, _, err = run_cli(capsys, checkpoint, "--output", checkpoint / "eval.json")
+    assert code == 2 and "inside the checkpoint directory" in err
+    assert snapshot(checkpoint) == before
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["MISSING"], "No such checkpoint"),
+    (["TMP"], "not an RLlib algorithm checkpoint: rllib_checkpoint.json is missing"),
+    (["PPO"], "checkpoint of PPO"),
+    (["CKPT", "--env-config", "{max_cycles: 10}"], "--env-config is not valid JSON"),
+    (["CKPT", "--env-config", "[1]"], "must be a JSON object"),
+    (["CKPT", "--env-config", '{"max_cyles": 10}'], "Unknown env_config key.*max_cyles.*--env-config"),
+    (["CKPT", "--env-config", '{"scenario": "nope"}'], "Unknown MPE scenario 'nope'"),
+    (["CKPT", "--env-config", '{"N": 5}'], "changes what the agents observe"),
+    (["CKPT", "--episodes", "0"], "--episodes must be >= 1"),
+])
+def test_cli_errors_exit_2_with_a_message(checkpoint, ppo_checkpoint, tmp_path, capsys, argv, match):
+    paths = {"MISSING": tmp_path / "missing", "TMP": tmp_path, "PPO": ppo_checkpoint,
+             "CKPT": checkpoint}
+    code, out, err = run_cli(capsys, *[paths.get(a, a) for a in argv])
+    assert code == 2
+    assert re.search(match, err), err
+    assert not out
+
+
+def test_explore_and_no_explore_are_exclusive(capsys):
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    assert parser.parse_args(["ckpt"]).explore is False
+    assert parser.parse_args(["ckpt", "--explore"]).explore is True
+    assert parser.parse_args(["ckpt", "--no-explore"]).explore is False
+    with pytest.raises(SystemExit) as e:
+        parser.parse_args(["ckpt", "--explore", "--no-explore"])
+    assert e.value.code == 2
+
+
+def test_rllib_evaluate_via_cli_main(checkpoint, tmp_path, capsys):
+    from rllib_mappg import cli
+
+    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    if "evaluate" not in sub.choices:
+        pytest.skip("`rllib evaluate` is not wired into rllib_mappg.cli yet")
+    out_file = tmp_path / "eval.json"
+    assert cli.main(["evaluate", str(checkpoint), "--episodes", "2", "--output", str(out_file)]) == 0
+    assert json.loads(out_file.read_text())["lengths"] == [25, 25]
+    assert cli.main(["evaluate", str(checkpoint), "--output", str(out_file)]) == 2
+    assert "already exists" in capsys.readouterr().err
+
+
+# ----------------------------------------------------- RLlib's own evaluation
+def test_algo_evaluate_reports_team_return_with_a_local_greedy_env_runner():
+    config = tiny().evaluation(
+        evaluation_interval=1, evaluation_duration=2, evaluation_duration_unit="episodes",
+        evaluation_num_env_runners=0, evaluation_config={"explore": False},
+    )
+    algo = config.build_algo()
+    try:
+        result = algo.train()
+        assert algo.eval_env_runner.config.explore is False
+        learner = params(algo, "shared_policy")
+        runner = algo.eval_env_runner.module["shared_policy"].get_state()
+        evaluated = algo.evaluate()
+    finally:
+        algo.stop()
+    for res in (result["evaluation"], evaluated):
+        env = res["env_runners"]
+        assert np.isfinite(env[TEAM_RETURN_KEY])
+        assert env["num_episodes"] >= 2
+        assert env["episode_return_mean"] == pytest.approx(3 * env[TEAM_RETURN_KEY], rel=1e-6)
+    # The evaluation runner acts with the trained weights (the critic stays behind).
+    assert CRITIC_MODULE_ID not in algo.eval_env_runner.module.keys()
+    assert set(runner) <= set(learner)
+    for key, value in runner.items():
+        np.testing.assert_array_equal(np.asarray(value), learner[key])
+
+
+# -------------------------------------------------------------------- deployment
+def test_one_module_acts_on_local_observations_without_ray(checkpoint, tmp_path):
+    code = textwrap.dedent(f"""
+        import numpy as np, ray, torch
+        from ray.rllib.core.columns import Columns
+        from ray.rllib.core.rl_module.rl_module import RLModule
+        from rllib_mappg.envs import make_env
+
+        module = RLModule.from_checkpoint({str(checkpoint)!r} + "/learner_group/learner/rl_module/shared_policy")
+        env = make_env("mpe", {{"scenario": "simple_spread_v3", "N": 3}})
+        obs, _ = env.reset(seed=1)
+        h = {{a: module.get_initial_state()["h"] for a in obs}}
+        dist_cls = module.get_inference_action_dist_cls()
+        for step in range(5):
+            actions = {{}}
+            for agent, o in obs.items():
+                batch = {{Columns.OBS: {{"obs": torch.from_numpy(o["obs"])[None, None]}},
+                          Columns.STATE_IN: {{"h": torch.from_numpy(h[agent])[None]}}}}
+                with torch.no_grad():
+                    out = module.forward_inference(batch)
+                    full = module.forward_inference({{
+                        Columns.OBS: {{k: torch.from_numpy(np.array(v))[None, None] for k, v in o.items()}},
+                        Columns.STATE_IN: batch[Columns.STATE_IN]}})
+                # The global state changes nothing: acting is decentralised.
+                assert torch.equal(out[Columns.ACTION_DIST_INPUTS], full[Columns.ACTION_DIST_INPUTS])
+                logits = out[Columns.ACTION_DIST_INPUTS][:, 0]
+                action = dist_cls.from_logits(logits).to_deterministic().sample()[0].item()
+                assert env.get_action_space(agent).contains(action), action
+                assert action == int(torch.argmax(logits[0]))
+                h[agent] = out[Columns.STATE_OUT]["h"][0].numpy()
+                actions[agent] = action
+            assert all(np.abs(v).sum() > 0 for v in h.values())
+            obs, rewards, term, trunc, _ = env.step(actions)
+            assert not (term["__all__"] or trunc["__all__"])
+        assert not ray.is_initialized()
+        print("OK")
+    """)
+    assert run_subprocess(code, tmp_path).stdout.strip().endswith("OK")
+
+
+def readme_python_block(heading: str) -> str:
+    section = README.split(f"\n{heading}\n", 1)[1].split("\n## ", 1)[0]
+    return re.search(r"```python\n(.*?)```", section, flags=re.S).group(1)
+
+
+def test_readme_sections_sit_right_before_options():
+    evaluation = README.index("\n## Evaluation\n")
+    deploy = README.index("\n## Deploying one agent's policy\n")
+    options = README.index("\n## Options\n")
+    assert evaluation < deploy < options
+    assert "\n## " not in README[deploy + 1:options]
+
+
+def test_readme_deployment_snippet_runs_and_matches_the_evaluator(checkpoint, tmp_path):
+    code = readme_python_block("## Deploying one agent's policy")
+    assert code.count('"/path/to/checkpoint"') == 1
+    code = code.replace('"/path/to/checkpoint"', repr(str(checkpoint)))
+    code += "\nimport ray\nassert not ray.is_initialized()\n"
+    out = run_subprocess(code, tmp_path).stdout
+    printed = float(re.search(r"team return (-?[\d.]+)", out).group(1))
+    # The snippet's greedy seed-0 episode is the evaluator's first episode.
+    expected = evaluate_checkpoint(checkpoint, episodes=1, seed=0)["returns"][0]
+    assert printed == pytest.approx(expected, abs=0.051)
+
+
+def test_readme_evaluation_snippet_runs(checkpoint, tmp_path):
+    code = readme_python_block("## Evaluation")
+    assert code.count('"/path/to/checkpoint"') == 1
+    code = code.replace('"/path/to/checkpoint"', repr(str(checkpoint)))
+    code = code.replace("episodes=100", "episodes=2")
+    code += "\nimport ray\nassert not ray.is_initialized() and result['episodes'] == 2\n"
+    assert "'mean'" in run_subprocess(code, tmp_path).stdout
