@@ -320,6 +320,40 @@ def _deep_update(base: Dict[str, Any], update: Dict[str, Any]) -> Dict[str, Any]
     return base
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from rllib_mappg.experiments.report import write_report
+    from rllib_mappg.experiments.runner import run_studies
+    from rllib_mappg.experiments.spec import select
+
+    try:
+        studies = select(args.profile, tasks=args.tasks, algos=args.algos,
+                         seeds=args.seeds, timesteps=args.timesteps)
+    except ValueError as e:
+        raise CLIError(str(e))
+    root = Path(args.storage_path or f"./results/{args.profile}")
+    try:
+        failed = run_studies(studies, root, printer=_make_printer()(many_trials=True))
+    except ValueError as e:
+        raise CLIError(f"Invalid reproduction config: {e}")
+    report = write_report(root)
+    print(f"Report: {report}", flush=True)
+    if failed:
+        print(f"{failed} trial(s) failed; see their error.txt under {root}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from rllib_mappg.experiments.report import write_report
+
+    try:
+        report = write_report(Path(args.results), Path(args.output) if args.output else None)
+    except (FileNotFoundError, ValueError) as e:
+        raise CLIError(str(e))
+    print(f"Report: {report}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rllib", description="MAPPG / MAPPO on Ray RLlib.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -345,6 +379,26 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = sub.add_parser("evaluate", help="Evaluate a checkpoint in one process.")
     add_evaluate_arguments(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)
+
+    from rllib_mappg.experiments.spec import ALGOS, PROFILES, TASKS
+
+    rep = sub.add_parser("reproduce", help="Run a multi-seed comparison and write its report.")
+    rep.add_argument("--profile", default="laptop", choices=sorted(PROFILES),
+                     help="Budget profile (default laptop: about two hours on 2 cores)")
+    rep.add_argument("--tasks", nargs="+", metavar="TASK",
+                     help=f"Only these tasks, from: {', '.join(TASKS)}")
+    rep.add_argument("--algos", nargs="+", metavar="ALGO",
+                     help=f"Only these algorithms, from: {', '.join(ALGOS)}")
+    rep.add_argument("--seeds", type=int, help="Seeds per cell (default: the profile's)")
+    rep.add_argument("--timesteps", type=int, help="Env steps per trial (default: the profile's)")
+    rep.add_argument("--storage-path", help="Results root (default ./results/<profile>); "
+                     "running again resumes unfinished cells")
+    rep.set_defaults(func=cmd_reproduce)
+
+    report = sub.add_parser("report", help="Regenerate tables and figures from saved results.")
+    report.add_argument("results", help="Results root written by `rllib reproduce`")
+    report.add_argument("--output", help="Where to write the report (default: the results root)")
+    report.set_defaults(func=cmd_report)
     return parser
 
 

@@ -1,0 +1,97 @@
+"""Runs a profile's studies under Ray Tune: algorithms x tasks x seeds.
+
+Layout: ``<root>/<study>/<task>/<algo>/<trial>/result.json`` (Tune's own files),
+each trial evaluating greedily every ``eval_interval`` iterations on its own
+evaluation env runner. A study cell whose trials all finished is left alone; an
+interrupted one is resumed from its trials' checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any, Dict, List
+
+from rllib_mappg.experiments.spec import Study, trial_config
+
+CHECKPOINT_FREQ = 10
+
+
+def _run_info(studies: List[Study]) -> Dict[str, Any]:
+    import ray
+    import torch
+
+    return {
+        "command": " ".join(["rllib", *sys.argv[1:]]) if sys.argv else "",
+        "started": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
+                    "python": platform.python_version()},
+        "versions": {"ray": ray.__version__, "torch": torch.__version__},
+        "studies": [s.__dict__ for s in studies],
+    }
+
+
+def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> int:
+    """Trains one (task, algo) cell over the study's seeds; returns failed trials."""
+    from ray import tune
+
+    from rllib_mappg import MAPPG
+
+    storage = (root / study.name / task).resolve()
+    experiment_dir = storage / algo
+    if tune.Tuner.can_restore(str(experiment_dir)):
+        tuner = tune.Tuner.restore(str(experiment_dir), trainable=MAPPG,
+                                   resume_unfinished=True, resume_errored=True)
+    else:
+        param_space = trial_config(study, task, algo)
+        param_space["seed"] = tune.grid_search(list(range(study.seeds)))
+        tuner = tune.Tuner(
+            MAPPG,
+            param_space=param_space,
+            run_config=tune.RunConfig(
+                name=algo,
+                storage_path=str(storage),
+                stop={"num_env_steps_sampled_lifetime": study.timesteps},
+                checkpoint_config=tune.CheckpointConfig(
+                    checkpoint_frequency=CHECKPOINT_FREQ, checkpoint_at_end=True),
+                callbacks=[printer] if printer else None,
+                verbose=0,
+            ),
+        )
+    results = tuner.fit()
+    return sum(1 for r in results if r.error is not None)
+
+
+def validate_studies(studies: List[Study]) -> None:
+    """Validates every cell's config in this process before any trial starts."""
+    from rllib_mappg import MAPPGConfig
+
+    for study in studies:
+        for task in study.tasks:
+            for algo in study.algos:
+                MAPPGConfig().update_from_dict(trial_config(study, task, algo)).validate()
+
+
+def run_studies(studies: List[Study], root: Path, *, printer=None) -> int:
+    """Runs every cell of every study; returns the number of failed trials."""
+    import ray
+
+    validate_studies(studies)
+    root.mkdir(parents=True, exist_ok=True)
+    info_path = root / "run_info.json"
+    runs = json.loads(info_path.read_text()) if info_path.is_file() else []
+    runs.append(_run_info(studies))
+    info_path.write_text(json.dumps(runs, indent=2, default=str))
+    ray.init(ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
+    failed = 0
+    for study in studies:
+        for task in study.tasks:
+            for algo in study.algos:
+                print(f"== {study.name}: {task} / {algo} ({study.seeds} seeds, "
+                      f"{study.timesteps} env steps)", flush=True)
+                failed += run_cell(study, task, algo, root, printer=printer)
+    return failed

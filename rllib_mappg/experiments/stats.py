@@ -1,0 +1,103 @@
+"""Statistics of the paper's tables and figures, on evaluation histories.
+
+A history is one trial's evaluations: env steps and the greedy team return at each.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, List, Sequence, Tuple
+
+import numpy as np
+from scipy import stats as sps
+
+#: The paper's tables: mean of the last 10 evaluations of each seed.
+LAST_K = 10
+#: Significance level of the Welch t-test marking ties with the best.
+ALPHA = 0.05
+
+
+def last_k_mean(returns: Sequence[float], k: int = LAST_K) -> float:
+    """Mean of the last ``k`` evaluations (all of them when there are fewer)."""
+    values = np.asarray(returns, dtype=float)
+    if values.size == 0:
+        return float("nan")
+    return float(values[-k:].mean())
+
+
+@dataclass
+class Cell:
+    """One algorithm on one task: per-seed scores and their summary."""
+
+    algo: str
+    scores: List[float]
+    mean: float
+    std: float
+    best: bool = False
+    tied_with_best: bool = False
+    p_value: float = float("nan")
+
+
+def compare(scores: Dict[str, Sequence[float]], alpha: float = ALPHA) -> Dict[str, Cell]:
+    """Bold and asterisk marks of one task's row.
+
+    The best algorithm has the highest mean score over seeds. Every other algorithm
+    is ``tied_with_best`` when Welch's t-test (unequal variances, two-sided) cannot
+    reject equal means at level ``alpha``; with fewer than two seeds on either side
+    no test is possible and nothing is marked.
+    """
+    cells = {
+        algo: Cell(algo, list(map(float, s)), float(np.mean(s)) if len(s) else float("nan"),
+                   float(np.std(s, ddof=1)) if len(s) > 1 else 0.0)
+        for algo, s in scores.items()
+    }
+    valid = [c for c in cells.values() if np.isfinite(c.mean)]
+    if not valid:
+        return cells
+    best = max(valid, key=lambda c: c.mean)
+    best.best = True
+    for cell in valid:
+        if cell is best or len(cell.scores) < 2 or len(best.scores) < 2:
+            continue
+        if np.std(cell.scores) == 0 and np.std(best.scores) == 0:
+            p = 1.0 if cell.mean == best.mean else 0.0
+        else:
+            p = float(sps.ttest_ind(cell.scores, best.scores, equal_var=False).pvalue)
+        cell.p_value = p
+        cell.tied_with_best = p >= alpha
+    return cells
+
+
+def confidence_band(curves: Sequence[Sequence[float]], level: float = 0.95
+                    ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and a Student-t ``level`` confidence interval across seeds, per point.
+
+    ``curves`` are per-seed sequences of equal length (truncate first). Returns
+    (mean, low, high); with one seed the band collapses onto the mean.
+    """
+    data = np.asarray(curves, dtype=float)
+    if data.ndim != 2 or data.shape[0] == 0:
+        raise ValueError("confidence_band needs a non-empty [seeds, points] array.")
+    mean = data.mean(axis=0)
+    n = data.shape[0]
+    if n < 2:
+        return mean, mean.copy(), mean.copy()
+    sem = data.std(axis=0, ddof=1) / np.sqrt(n)
+    half = sps.t.ppf(0.5 + level / 2, df=n - 1) * sem
+    return mean, mean - half, mean + half
+
+
+def align(histories: Sequence[Tuple[Sequence[float], Sequence[float]]]
+          ) -> Tuple[np.ndarray, np.ndarray]:
+    """Per-seed (steps, returns) histories on a common step grid.
+
+    Uses the evaluation points of the shortest history (seeds of one cell run the
+    same batch sizes, so their evaluations fall on the same steps) and linear
+    interpolation for any seed whose points differ. Returns (steps, [seeds, points]).
+    """
+    histories = [(np.asarray(s, float), np.asarray(r, float)) for s, r in histories if len(s)]
+    if not histories:
+        return np.zeros(0), np.zeros((0, 0))
+    steps = min((s for s, _ in histories), key=len)
+    curves = np.stack([np.interp(steps, s, r) for s, r in histories])
+    return steps, curves

@@ -1,0 +1,87 @@
+"""Reports from saved histories: synthetic trials with known answers, and a real tiny run."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rllib_mappg.cli import main
+from rllib_mappg.experiments.report import collect, write_report
+from rllib_mappg.experiments.spec import select, trial_config
+
+
+def fake_trial(root, study, task, algo, seed, returns):
+    trial = root / study / task / algo / f"MAPPG_trial_{seed}"
+    trial.mkdir(parents=True)
+    (trial / "params.json").write_text(json.dumps({"seed": seed}))
+    lines = []
+    for i, value in enumerate(returns):
+        result = {"num_env_steps_sampled_lifetime": (i + 1) * 100, "training_iteration": i + 1}
+        if value is not None:
+            result["evaluation"] = {"env_runners": {"team_episode_return_mean": value}}
+        lines.append(json.dumps(result))
+    (trial / "result.json").write_text("\n".join(lines) + "\n")
+
+
+def test_report_from_synthetic_histories(tmp_path):
+    # 12 evaluations; the first two differ and must be ignored by the last-10 mean.
+    for seed, offset in enumerate([0.0, 1.0, 2.0]):
+        fake_trial(tmp_path, "mpe", "spread_3", "MAPPG", seed, [-500, -500] + [-100 + offset] * 10)
+        fake_trial(tmp_path, "mpe", "spread_3", "MAPPO", seed, [0, 0] + [-200 + 10 * offset] * 10)
+    # Iterations without an evaluation are skipped.
+    fake_trial(tmp_path, "ablation", "walker2d_2x3", "MAPPG-NV", 0, [None, 5.0, None, 7.0])
+    data = collect(tmp_path)
+    assert data["ablation"]["walker2d_2x3"]["MAPPG-NV"][0] == ([200.0, 400.0], [5.0, 7.0])
+    report = write_report(tmp_path, tmp_path / "out")
+    table = (tmp_path / "out" / "mpe_table.md").read_text()
+    assert "**-99.0 ± 1.0** (n=3)" in table         # MAPPG: mean of -100, -99, -98
+    assert "-190.0 ± 10.0 (n=3)" in table           # MAPPO, clearly worse: no asterisk
+    assert "-190.0 ± 10.0* " not in table
+    csv_text = (tmp_path / "out" / "mpe_table.csv").read_text()
+    assert "spread_3,MAPPG,-99.0,1.0,3,True,False" in csv_text
+    for name in ("mpe_curves.png", "ablation_curves.png", "report.md"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    assert "mpe_curves.png" in report.read_text()
+
+
+def test_report_command_errors(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    assert "rllib reproduce" in capsys.readouterr().err
+    assert main(["report", str(tmp_path)]) == 2
+    assert "No evaluation histories" in capsys.readouterr().err
+
+
+def test_profiles_and_choices_are_validated(capsys):
+    assert main(["reproduce", "--tasks", "spread_33"]) == 2
+    assert "spread_33" in capsys.readouterr().err
+    assert main(["reproduce", "--algos", "MADDPG"]) == 2
+    assert "MADDPG" in capsys.readouterr().err
+    (mpe,) = select("laptop", tasks=["spread_3"], algos=["MAPPO"], seeds=4)
+    assert mpe.tasks == ["spread_3"] and mpe.algos == ["MAPPO"] and mpe.seeds == 4
+    cfg = trial_config(mpe, "spread_3", "MAPPO")
+    assert cfg["use_aux_phase"] is False and cfg["evaluation_config"]["explore"] is False
+    (abl,) = select("paper", tasks=["walker2d_2x3"], algos=["MAPPG-NA"])
+    cfg = trial_config(abl, "walker2d_2x3", "MAPPG-NA")
+    assert cfg["aux_critic_epochs"] == 0 and cfg["aux_kl"] == "ppg" and cfg["share_policy"] is False
+
+
+def test_smoke_reproduction_end_to_end_then_report_regenerates(tmp_path):
+    exe = Path(sys.executable).with_name("rllib")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    root = tmp_path / "res"
+    proc = subprocess.run([str(exe), "reproduce", "--profile", "smoke", "--storage-path", str(root)],
+                          capture_output=True, text=True, timeout=900, env=env)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    table = (root / "mpe_table.md").read_text()
+    assert "MAPPG" in table and "MAPPO" in table and "(n=2)" in table
+    histories = collect(root)["mpe"]["spread_3"]
+    assert set(histories) == {"MAPPG", "MAPPO"} and all(len(h) == 2 for h in histories.values())
+    assert json.loads((root / "run_info.json").read_text())[0]["machine"]["cpus"]
+    (root / "mpe_table.md").unlink()
+    again = subprocess.run([str(exe), "report", str(root)], capture_output=True, text=True,
+                           timeout=300, env=env)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert (root / "mpe_table.md").read_text() == table
