@@ -161,6 +161,7 @@ def trial_config(study: Study, task: str, algo: str) -> Dict[str, Any]:
     # rejects 0-CPU bundles): two trials at a time on 2 cores.
     config["num_env_runners"] = 0
     config["num_cpus_for_main_process"] = 0.9
+    config["num_cpus_per_learner"] = 0.9  # the local learner's bundle is the larger of the two
     config["evaluation_interval"] = study.eval_interval
     config["evaluation_duration"] = study.eval_episodes
     config["evaluation_duration_unit"] = "episodes"

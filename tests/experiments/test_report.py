@@ -85,3 +85,11 @@ def test_smoke_reproduction_end_to_end_then_report_regenerates(tmp_path):
                            timeout=300, env=env)
     assert again.returncode == 0, again.stderr[-2000:]
     assert (root / "mpe_table.md").read_text() == table
+
+
+def test_two_trials_fit_on_two_cores():
+    from rllib_mappg import MAPPG
+
+    (study,) = select("laptop", tasks=["spread_3"])
+    pgf = MAPPG.default_resource_request(trial_config(study, "spread_3", "MAPPG"))
+    assert sum(b.get("CPU", 0) for b in pgf.bundles) <= 1.0
