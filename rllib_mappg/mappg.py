@@ -389,6 +389,8 @@ class MAPPG(Algorithm):
         if not episodes:
             return
         self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
+        # Counted now: with num_learners=0 the learner connector elongates episodes.
+        sampled_steps = sum(len(e) for e in episodes)
         t1 = time.perf_counter()
 
         env_steps = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME))
@@ -436,7 +438,7 @@ class MAPPG(Algorithm):
             "policy_phase_time_s": t2 - t1,
             "aux_phase_time_s": t3 - t2,
             "sync_weights_time_s": t4 - t3,
-            "env_steps_per_s": (cfg.total_train_batch_size / (t4 - t0)) if t4 > t0 else 0.0,
+            "env_steps_per_s": sampled_steps / (t4 - t0) if t4 > t0 else 0.0,
         }
         for key, value in figures.items():
             self.metrics.log_value((MAPPG_RESULTS, key), value, window=1)
