@@ -1,5 +1,7 @@
 """MAPPG end to end on tiny budgets: aux cadence, metrics, ablation switches, errors."""
 
+import os
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -260,6 +262,15 @@ def test_restore_mid_cycle_keeps_aux_timing_t_k_and_buffered_data(tmp_path):
     assert got["learners"]["__all_modules__"][n] == expected["learners"]["__all_modules__"][n]
 
 
+def actor_outputs(module, inputs):
+    """Action-distribution inputs of ``module`` for numpy obs/state/h arrays."""
+    with torch.no_grad():
+        return module.forward_inference({
+            Columns.OBS: {"obs": torch.as_tensor(inputs["obs"]), "state": torch.as_tensor(inputs["state"])},
+            Columns.STATE_IN: {"h": torch.as_tensor(inputs["h"])},
+        })[Columns.ACTION_DIST_INPUTS].numpy()
+
+
 FRESH_PROCESS_RESTORE = """
 import json, sys
 import numpy as np, torch
@@ -268,11 +279,9 @@ from ray.rllib.core.columns import Columns
 algo = Algorithm.from_checkpoint(sys.argv[1])
 inputs = np.load(sys.argv[2])
 module = algo.env_runner.module["shared_policy"]
-with torch.no_grad():
-    out = module.forward_inference({
-        Columns.OBS: {"obs": torch.as_tensor(inputs["obs"]), "state": torch.as_tensor(inputs["state"])},
-        Columns.STATE_IN: {"h": torch.as_tensor(inputs["h"])},
-    })[Columns.ACTION_DIST_INPUTS].numpy()
+sys.path.insert(0, sys.argv[3])
+from test_mappg import actor_outputs
+out = actor_outputs(module, inputs)
 steps = algo.metrics.peek(("env_runners", "num_env_steps_sampled_lifetime"))
 print(json.dumps({"out": out.tolist(), "iteration": algo.training_iteration,
                   "md_beta": algo.config.md_beta(steps), "type": type(algo).__name__}))
@@ -297,17 +306,14 @@ def test_restore_in_a_fresh_process_gives_identical_actor_and_schedule(tmp_path)
                   "state": rng.normal(size=(3, 1) + space["state"].shape).astype(np.float32),
                   "h": rng.normal(size=(3, 16)).astype(np.float32)}
         np.savez(tmp_path / "inputs.npz", **inputs)
-        with torch.no_grad():
-            expected = module.forward_inference({
-                Columns.OBS: {"obs": torch.as_tensor(inputs["obs"]), "state": torch.as_tensor(inputs["state"])},
-                Columns.STATE_IN: {"h": torch.as_tensor(inputs["h"])},
-            })[Columns.ACTION_DIST_INPUTS].numpy()
+        expected = actor_outputs(module, inputs)
         steps = algo.metrics.peek(("env_runners", "num_env_steps_sampled_lifetime"))
         expected_beta = algo.config.md_beta(steps)
     finally:
         algo.stop()
     proc = subprocess.run(
-        [sys.executable, "-c", FRESH_PROCESS_RESTORE, str(tmp_path / "ckpt"), str(tmp_path / "inputs.npz")],
+        [sys.executable, "-c", FRESH_PROCESS_RESTORE, str(tmp_path / "ckpt"), str(tmp_path / "inputs.npz"),
+         os.path.dirname(__file__)],
         capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     got = json.loads(proc.stdout.strip().splitlines()[-1])

@@ -53,25 +53,22 @@ def test_every_tuned_example_validates_and_mappo_twins_only_turn_the_aux_phase_o
         assert a["config"] == b["config"] and a["stop"] == b["stop"] and a["env"] == b["env"]
 
 
-def test_readme_python_example_runs(tmp_path):
+def run_readme_python(tmp_path, marker, old_path, new_path):
+    """Runs README's python block containing ``marker`` with ``old_path`` redirected."""
     import subprocess
     import sys
 
-    code = [c for c in re.findall(r"```python\n(.*?)```", README, flags=re.S) if "save_to_path" in c][0]
-    code = code.replace("/tmp/mappg_ckpt", str(tmp_path / "ckpt"))
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=600, cwd=tmp_path)
+    code = [c for c in re.findall(r"```python\n(.*?)```", README, flags=re.S) if marker in c][0]
+    proc = subprocess.run([sys.executable, "-c", code.replace(old_path, str(new_path))],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def test_readme_python_example_runs(tmp_path):
+    run_readme_python(tmp_path, "save_to_path", "/tmp/mappg_ckpt", tmp_path / "ckpt")
     assert (tmp_path / "ckpt").is_dir()
 
 
 def test_readme_tune_example_runs(tmp_path):
-    import subprocess
-    import sys
-
-    code = [c for c in re.findall(r"```python\n(.*?)```", README, flags=re.S) if "tune.Tuner" in c][0]
-    code = code.replace("/tmp/mappg_tune", str(tmp_path / "tune"))
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=600, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    run_readme_python(tmp_path, "tune.Tuner", "/tmp/mappg_tune", tmp_path / "tune")
     assert len([p for p in (tmp_path / "tune").glob("*/*") if p.is_dir()]) == 4
