@@ -107,6 +107,7 @@ def study_figure(tasks: Dict[str, Dict[str, Dict[int, History]]], path: Path, ti
             ax.fill_between(steps, low, high, alpha=0.25)
         ax.set_title(task)
         ax.set_xlabel("env steps")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         ax.set_ylabel("greedy team return")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
