@@ -31,6 +31,7 @@ from ray.rllib.utils.metrics import (
 )
 
 from rllib_mappg.callbacks import TeamReturnCallback
+from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
 from rllib_mappg.schedules import MD_ANNEAL_MODES, md_step_size
 from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
 from rllib_mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS, check_model_config
@@ -86,6 +87,24 @@ class MAPPGConfig(AlgorithmConfig):
         share_policy (True): one actor for all agents (MPE); False: one per agent
             (MaMuJoCo). Ignored when ``multi_agent(policies=...)`` is set explicitly.
 
+    Sampling (defaults for a 2-core machine):
+        use_lean_env_runner (True): sample with
+            ``rllib_mappg.env_runners.LeanMultiAgentEnvRunner`` (same episodes and
+            metrics as RLlib's stock ``MultiAgentEnvRunner``, 2-3x faster on 2
+            cores); False: the stock runner. Applies while ``env_runner_cls`` is
+            either of the two; any other ``env_runner_cls`` is left alone.
+        num_env_runners (2) x num_envs_per_env_runner (32), num_cpus_per_env_runner
+            (0.5): two runner processes sample in parallel, one core each, while the
+            learner in the driver waits; then the learner runs while the runners
+            wait, so the two phases never compete for the cores. 32 envs per runner
+            spread the per-step forward pass (dispatch-bound, about flat in batch
+            size) over more env steps. Ray's bundle is 1 + 2 x 0.5 = 2 CPUs. Runners
+            set torch to one thread (``LeanMultiAgentEnvRunner``).
+        torch_threads_per_learner (1): torch intra-op threads of the learner's
+            process (the driver when num_learners=0); None keeps torch's default.
+            A second thread gains little for these small networks and, when
+            another process holds the other core, makes updates many times slower.
+
     Auxiliary phase (paper IV.C):
         use_aux_phase (True): False gives plain MAPPO from the same code.
         aux_interval (4): K_aux, run the aux phase every K_aux training iterations
@@ -116,8 +135,13 @@ class MAPPGConfig(AlgorithmConfig):
         # Split the train batch evenly over all envs of all runners (RLlib's base
         # default of 200 steps per env would overshoot small batches).
         self.rollout_fragment_length = "auto"
-        self.num_env_runners = 1
-        self.num_envs_per_env_runner = 8
+        # Sampling: two runners, one per core (see the class docstring).
+        self.num_env_runners = 2
+        self.num_envs_per_env_runner = 32
+        self.num_cpus_per_env_runner = 0.5
+        self.env_runner_cls = LeanMultiAgentEnvRunner
+        self.use_lean_env_runner = True
+        self.torch_threads_per_learner = 1
         self.callbacks_class = TeamReturnCallback
         self._model_config = {}
         # Policy phase.
@@ -169,6 +193,8 @@ class MAPPGConfig(AlgorithmConfig):
         md_anneal_timesteps: int = NotProvided,
         md_anneal: str = NotProvided,
         aux_lr: Optional[float] = NotProvided,
+        use_lean_env_runner: bool = NotProvided,
+        torch_threads_per_learner: Optional[int] = NotProvided,
         **kwargs,
     ) -> "MAPPGConfig":
         """Sets MAPPG's training options (see the class docstring for each one)."""
@@ -262,6 +288,26 @@ class MAPPGConfig(AlgorithmConfig):
     def validate(self) -> None:
         self._check_unknown_keys()
         self._check_mappg_options()
+        # use_lean_env_runner picks the lean or the stock multi-agent env runner
+        # (a custom env_runner_cls of any other class is left alone).
+        from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+        if not isinstance(self.use_lean_env_runner, bool):
+            raise ValueError(
+                "Invalid MAPPG config: use_lean_env_runner must be a bool, got "
+                f"{self.use_lean_env_runner!r}."
+            )
+        threads = self.torch_threads_per_learner
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                    or threads < 1):
+            raise ValueError(
+                "Invalid MAPPG config: torch_threads_per_learner must be None or an int "
+                f">= 1, got {threads!r}."
+            )
+        if self.env_runner_cls in (None, MultiAgentEnvRunner, LeanMultiAgentEnvRunner):
+            self.env_runner_cls = (
+                LeanMultiAgentEnvRunner if self.use_lean_env_runner else MultiAgentEnvRunner
+            )
         check_model_config(self._model_config if isinstance(self._model_config, dict) else {})
         if not self.is_multi_agent and self.env is not None:
             self._set_policies_from_env()

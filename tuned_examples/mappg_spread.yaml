@@ -41,5 +41,6 @@ mappg-spread-3:
     md_t_start: 1.0
     md_t_end: 0.1
     md_anneal_timesteps: 20000000
-    num_env_runners: 1
-    num_envs_per_env_runner: 16
+    num_env_runners: 2
+    num_cpus_per_env_runner: 0.5
+    num_envs_per_env_runner: 32

@@ -82,6 +82,17 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
     critic loss pooled over every actor module's batch (all agents' steps score
     the same V(s)). Aux phase: :meth:`run_aux_phase`."""
 
+    @override(TorchLearner)
+    def build(self) -> None:
+        # One intra-op thread by default (config.torch_threads_per_learner): the
+        # updates' 64-wide GEMMs gain little from a second thread on 2 cores, and
+        # a second OpenMP thread spin-waits (10x slower updates were measured) as
+        # soon as another process holds the other core.
+        threads = getattr(self.config, "torch_threads_per_learner", None)
+        if threads and torch.get_num_threads() != int(threads):
+            torch.set_num_threads(int(threads))
+        super().build()
+
     def _to_tensor(self, array):
         return torch.as_tensor(array, device=self._device)
 
@@ -203,9 +214,12 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
         critic = self.module[CRITIC_MODULE_ID].unwrapped()
         actors = {mid: self.module[mid].unwrapped() for mid in data}
         # pi_theta_k: the policy at the start of the phase, fixed for all m steps.
+        # The plain forward pass gives the same ACTION_DIST_INPUTS as
+        # compute_aux_outputs (both run the observation branch) without the state
+        # branch's second GRU pass, whose V_aux this needs no value of.
         with torch.no_grad():
             old_dist_inputs = {
-                mid: actors[mid].compute_aux_outputs(d)[Columns.ACTION_DIST_INPUTS]
+                mid: actors[mid].forward_train(d)[Columns.ACTION_DIST_INPUTS]
                 for mid, d in data.items()
             }
         sums: Dict[Tuple[str, str], float] = {}

@@ -1,0 +1,544 @@
+"""Sampling and training throughput of rllib_mappg on this machine, in one run.
+
+For each env (Spread-3, Spread-8, Walker2d 2x3), on the same cores and in one run:
+
+(a) raw   - the env limit: the package's env adapter stepped with pre-drawn random
+            actions (resets included), one env per process, one process per env
+            runner, all at once; also reported: the same with each process stepping
+            ``num_envs_per_env_runner`` envs round-robin, as a vectorised sampler
+            does (the many envs' state no longer fits the caches);
+(b) stock - RLlib's ``MultiAgentEnvRunner`` sampling with MAPPG's GRU actor;
+(c) lean  - this package's ``LeanMultiAgentEnvRunner`` with the same actor (same
+            weights);
+(d) train - end-to-end MAPPG and MAPPO ``train()`` iterations at the tuned batch
+            sizes (tuned_examples/mappg_spread.yaml, mappg_walker.yaml; Spread-8
+            uses Spread-3's), with the package's default resources;
+
+(b) and (c) use the package defaults: ``num_env_runners`` remote runners x
+``num_envs_per_env_runner`` envs, ``num_cpus_per_env_runner`` each. (a), (b) and
+(c) are interleaved over the repeats (medians reported); (d) alternates MAPPG and
+MAPPO iterations and reports env steps per wall second over whole aux cycles
+(``aux_interval`` iterations hold exactly one aux phase), the share of wall time in
+sampling / policy phase / aux phase, and MAPPG's wall time over MAPPO's. Peak RSS is
+reported per process (raw workers, runner actors, the driver that hosts the
+learners).
+
+Usage (from the repository root, in the package's virtualenv)::
+
+    python benchmarks/throughput.py                 # full run, ~10-15 min on 2 cores
+    python benchmarks/throughput.py --quick         # smoke run, < 2 min (numbers not meaningful)
+    python benchmarks/throughput.py --envs spread3 walker --json out.json
+
+It prints Markdown tables and writes all numbers as JSON (``--json``, default
+``throughput.json`` in the current directory). Other load on the machine lowers
+every figure; the ratios come from measurements interleaved in the same run, and
+the load averages before and after are recorded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from typing import Any, Dict, List
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+ENVS: Dict[str, Dict[str, Any]] = {
+    "spread3": {
+        "label": "Spread-3",
+        "env": "mpe",
+        "env_config": {"scenario": "simple_spread_v3", "N": 3},
+        "tuned": "tuned_examples/mappg_spread.yaml",
+    },
+    "spread8": {
+        "label": "Spread-8",
+        "env": "mpe",
+        "env_config": {"scenario": "simple_spread_v3", "N": 8},
+        "tuned": "tuned_examples/mappg_spread.yaml",
+    },
+    "walker": {
+        "label": "Walker2d 2x3",
+        "env": "mamujoco",
+        "env_config": {"scenario": "Walker2d", "agent_conf": "2x3", "agent_obsk": 1,
+                       "max_episode_steps": 1000},
+        "tuned": "tuned_examples/mappg_walker.yaml",
+    },
+}
+
+# Keys of the tuned YAML configs that the benchmark replaces: resources come from
+# the package defaults, the env from ENVS.
+_RESOURCE_KEYS = ("num_env_runners", "num_envs_per_env_runner", "num_cpus_per_env_runner",
+                  "env_config", "env")
+
+
+# ----------------------------------------------------------------------- helpers
+def _median(xs: List[float]) -> float:
+    return float(statistics.median(xs)) if xs else float("nan")
+
+
+def _maxrss_mb() -> float:
+    """Peak RSS of this process in MB: VmHWM (ru_maxrss would include the RSS of
+    the parent a spawned process was forked from)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _loadavg() -> List[float]:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return []
+
+
+def machine_info() -> Dict[str, Any]:
+    info: Dict[str, Any] = {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+    }
+    try:
+        with open("/proc/cpuinfo") as f:
+            names = [ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")]
+        info["cpu_model"] = names[0] if names else platform.processor()
+    except OSError:
+        info["cpu_model"] = platform.processor()
+    try:
+        with open("/proc/meminfo") as f:
+            kb = int(next(ln for ln in f if ln.startswith("MemTotal")).split()[1])
+        info["memory_gb"] = round(kb / 2**20, 1)
+    except (OSError, StopIteration):
+        pass
+    import numpy
+    import ray
+    import torch
+
+    info.update(ray=ray.__version__, torch=torch.__version__, numpy=numpy.__version__)
+    return info
+
+
+def tuned_training(name: str) -> Dict[str, Any]:
+    """The tuned example's config (minus resources and env) for env ``name``."""
+    import yaml
+
+    with open(os.path.join(REPO, ENVS[name]["tuned"])) as f:
+        spec = yaml.safe_load(f)
+    (experiment,) = spec.values()
+    return {k: v for k, v in experiment["config"].items() if k not in _RESOURCE_KEYS}
+
+
+def make_config(name: str, *, mappo: bool = False, quick: bool = False, **overrides):
+    from rllib_mappg import MAPPGConfig, MAPPOConfig
+
+    spec = ENVS[name]
+    cfg = (MAPPOConfig if mappo else MAPPGConfig)()
+    cfg.update_from_dict(tuned_training(name))
+    if mappo:
+        cfg.use_aux_phase = False
+    cfg.environment(spec["env"], env_config=dict(spec["env_config"]))
+    if quick:
+        # Smoke run: tiny batches, and (d) samples in the driver (no runner start-up).
+        cfg.training(train_batch_size_per_learner=640, num_epochs=1, minibatch_size=None,
+                     aux_interval=2, aux_epochs=1, aux_critic_epochs=1)
+        cfg.env_runners(num_env_runners=0)
+    cfg.update_from_dict(overrides)
+    cfg.debugging(seed=0)
+    return cfg
+
+
+# ------------------------------------------------------------- (a) raw env rate
+def _raw_worker(name: str, seconds: float, seed: int, num_envs: int, barrier, queue) -> None:
+    os.environ["OMP_NUM_THREADS"] = "1"
+    from rllib_mappg.envs import make_env
+
+    spec = ENVS[name]
+    envs = [make_env(spec["env"], spec["env_config"]) for _ in range(num_envs)]
+    for i, env in enumerate(envs):
+        env.reset(seed=seed + i)
+    spaces = envs[0].action_spaces
+    agents = envs[0].possible_agents
+    for i, a in enumerate(agents):
+        spaces[a].seed(seed + i)
+    # Random actions drawn in advance: sampling a Box space costs ~25 us per agent.
+    actions = [{a: spaces[a].sample() for a in agents} for _ in range(1000)]
+    n = 0
+
+    def run(limit_steps=None, deadline=None):
+        nonlocal n
+        while True:
+            for env in envs:  # round-robin over the envs, as a vectorised sampler
+                _, _, te, tr, _ = env.step(actions[n % 1000])
+                n += 1
+                if te["__all__"] or tr["__all__"]:
+                    env.reset()
+            if limit_steps is not None and n >= limit_steps:
+                return
+            if deadline is not None and n % 64 < num_envs and time.perf_counter() >= deadline:
+                return
+
+    run(limit_steps=200)  # warm-up
+    barrier.wait()
+    n = 0
+    t0 = time.perf_counter()
+    run(deadline=t0 + seconds)
+    elapsed = time.perf_counter() - t0
+    queue.put({"steps": n, "seconds": elapsed, "rss_mb": _maxrss_mb()})
+
+
+def measure_raw(name: str, seconds: float, procs: int, seed: int, num_envs: int = 1) -> Dict[str, Any]:
+    ctx = mp.get_context("spawn")
+    barrier = ctx.Barrier(procs)
+    queue = ctx.Queue()
+    workers = [ctx.Process(target=_raw_worker,
+                           args=(name, seconds, seed + 1000 * i, num_envs, barrier, queue))
+               for i in range(procs)]
+    for w in workers:
+        w.start()
+    results = [queue.get(timeout=600) for _ in workers]
+    for w in workers:
+        w.join(timeout=60)
+    rate = sum(r["steps"] / r["seconds"] for r in results)
+    return {"steps_per_s": rate, "per_process": results}
+
+
+# ----------------------------------------------------- (b), (c) runner sampling
+class Sampler:
+    """Remote env runners of one class, as the algorithm's EnvRunnerGroup makes them."""
+
+    def __init__(self, runner_cls, cfg) -> None:
+        import ray
+
+        self.cfg = cfg
+        n = max(1, int(cfg.num_env_runners))
+        remote_cls = ray.remote(num_cpus=cfg.num_cpus_per_env_runner)(runner_cls)
+        self.actors = [remote_cls.remote(config=cfg, worker_index=i + 1, num_workers=n)
+                       for i in range(n)]
+        ray.get([a.assert_healthy.remote() for a in self.actors])
+
+    def set_module_state(self, state) -> None:
+        import ray
+
+        ray.get([a.set_state.remote(state) for a in self.actors])
+
+    def module_state(self):
+        import ray
+
+        from ray.rllib.core import COMPONENT_RL_MODULE
+
+        return ray.get(self.actors[0].get_state.remote(components=COMPONENT_RL_MODULE))
+
+    def sample(self, steps_per_runner: int, calls: int) -> Dict[str, Any]:
+        """``calls`` sample() calls of ``steps_per_runner`` env steps on every runner
+        at once; env steps per wall second (episodes stay in the runners)."""
+        import ray
+
+        def run(runner, n=steps_per_runner, k=calls):
+            total = 0
+            for _ in range(k):
+                total += sum(len(e) for e in runner.sample(num_timesteps=n, explore=True))
+            return total
+
+        t0 = time.perf_counter()
+        steps = ray.get([a.apply.remote(run) for a in self.actors])
+        wall = time.perf_counter() - t0
+        return {"steps_per_s": sum(steps) / wall, "steps": sum(steps), "seconds": wall}
+
+    def info(self) -> Dict[str, Any]:
+        import ray
+
+        def facts(runner):
+            import torch as _t
+
+            return {"rss_mb": _maxrss_mb(), "torch_threads": _t.get_num_threads(),
+                    "num_envs": runner.num_envs}
+
+        return {"runners": ray.get([a.apply.remote(facts) for a in self.actors])}
+
+    def stop(self) -> None:
+        import ray
+
+        for a in self.actors:
+            try:
+                ray.get(a.stop.remote(), timeout=30)
+            except Exception:
+                pass
+            ray.kill(a)
+
+
+def measure_sampling(name: str, args) -> Dict[str, Any]:
+    from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+    from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
+
+    cfg = make_config(name)
+    cfg.validate()
+    procs = max(1, int(cfg.num_env_runners))
+    steps = args.sample_steps
+    lean = Sampler(LeanMultiAgentEnvRunner, cfg)
+    stock = Sampler(MultiAgentEnvRunner, cfg)
+    try:
+        # Same actor weights everywhere (episode lengths depend on the policy).
+        state = lean.module_state()
+        lean.set_module_state(state)
+        stock.set_module_state(state)
+        # Warm-up: first resets, torch init.
+        lean.sample(max(16, steps // 8), 1)
+        stock.sample(max(16, steps // 8), 1)
+        runs: Dict[str, List[Dict[str, Any]]] = {"raw": [], "raw_vec": [], "stock": [], "lean": []}
+        order = ["raw", "stock", "lean", "raw_vec"]
+        num_envs = int(cfg.num_envs_per_env_runner)
+        for rep in range(args.repeats):
+            for which in order[rep % 4:] + order[:rep % 4]:
+                if which == "raw":
+                    runs["raw"].append(measure_raw(name, args.raw_seconds, procs, seed=rep))
+                elif which == "raw_vec":
+                    runs["raw_vec"].append(
+                        measure_raw(name, args.raw_seconds, procs, seed=rep, num_envs=num_envs))
+                elif which == "stock":
+                    runs["stock"].append(stock.sample(steps, args.sample_calls))
+                else:
+                    runs["lean"].append(lean.sample(steps, args.sample_calls))
+            print(f"  [{name}] repeat {rep + 1}/{args.repeats}: " + ", ".join(
+                f"{k} {runs[k][-1]['steps_per_s']:.0f}/s" for k in order), flush=True)
+        out = {k: {"steps_per_s": _median([r["steps_per_s"] for r in v]),
+                   "repeats": [round(r["steps_per_s"], 1) for r in v]} for k, v in runs.items()}
+        for k in ("raw", "raw_vec"):
+            out[k]["rss_mb"] = max(p["rss_mb"] for r in runs[k] for p in r["per_process"])
+        out["stock"].update(stock.info())
+        out["lean"].update(lean.info())
+        out["num_env_runners"] = procs
+        out["num_envs_per_env_runner"] = int(cfg.num_envs_per_env_runner)
+        out["steps_per_runner_per_call"] = steps
+        return out
+    finally:
+        lean.stop()
+        stock.stop()
+
+
+# ------------------------------------------------------------- (d) end to end
+def measure_training(name: str, args) -> Dict[str, Any]:
+    algos = {}
+    try:
+        for kind in ("mappg", "mappo"):
+            cfg = make_config(name, mappo=(kind == "mappo"), quick=args.quick)
+            algos[kind] = cfg.build_algo()
+        k_aux = int(algos["mappg"].config.aux_interval)
+        batch = int(algos["mappg"].config.total_train_batch_size)
+        iters = {kind: [] for kind in algos}
+        for kind, algo in algos.items():  # warm-up iteration
+            algo.train()
+        n = k_aux * args.cycles
+        for i in range(n):
+            kinds = list(algos) if i % 2 == 0 else list(algos)[::-1]
+            for kind in kinds:
+                algo = algos[kind]
+                before = algo.metrics.peek(("env_runners", "num_env_steps_sampled_lifetime"), default=0)
+                t0 = time.perf_counter()
+                result = algo.train()
+                wall = time.perf_counter() - t0
+                m = result["mappg"]
+                iters[kind].append({
+                    "wall_s": wall,
+                    "env_steps": float(result["env_runners"]["num_env_steps_sampled_lifetime"] - before),
+                    "sample_s": m["sample_time_s"],
+                    "policy_s": m["policy_phase_time_s"],
+                    "aux_s": m["aux_phase_time_s"],
+                    "sync_s": m["sync_weights_time_s"],
+                    "aux_ran": m["aux_phase_ran"],
+                })
+            print(f"  [{name}] train iteration {i + 1}/{n}: " + ", ".join(
+                f"{k} {iters[k][-1]['wall_s']:.2f}s" for k in algos), flush=True)
+        out: Dict[str, Any] = {"aux_interval": k_aux, "train_batch": batch,
+                               "cycles": args.cycles}
+        for kind, rows in iters.items():
+            cycles = [rows[c * k_aux:(c + 1) * k_aux] for c in range(args.cycles)]
+            rates = [sum(r["env_steps"] for r in c) / sum(r["wall_s"] for r in c) for c in cycles]
+            wall = sum(r["wall_s"] for r in rows)
+            out[kind] = {
+                "steps_per_s": _median(rates),
+                "cycle_steps_per_s": [round(x, 1) for x in rates],
+                "wall_s_per_iter": wall / len(rows),
+                "share_sampling": sum(r["sample_s"] for r in rows) / wall,
+                "share_policy": sum(r["policy_s"] for r in rows) / wall,
+                "share_aux": sum(r["aux_s"] for r in rows) / wall,
+                "share_other": 1.0 - sum(r["sample_s"] + r["policy_s"] + r["aux_s"] for r in rows) / wall,
+                "aux_phases": int(sum(r["aux_ran"] for r in rows)),
+                "median_sample_s": _median([r["sample_s"] for r in rows]),
+                "median_policy_s": _median([r["policy_s"] for r in rows]),
+                "median_aux_s": _median([r["aux_s"] for r in rows if r["aux_ran"]]),
+                "runner_rss_mb": algos[kind].env_runner_group.foreach_env_runner(
+                    lambda er: _maxrss_mb(), local_env_runner=False) or [float("nan")],
+            }
+        out["mappg_over_mappo_wall"] = out["mappg"]["wall_s_per_iter"] / out["mappo"]["wall_s_per_iter"]
+        return out
+    finally:
+        for algo in algos.values():
+            algo.stop()
+
+
+# --------------------------------------------------------------------- report
+def _fmt(x: float, nd: int = 0) -> str:
+    return f"{x:,.{nd}f}" if x == x else "n/a"
+
+
+def tables(results: Dict[str, Any]) -> str:
+    lines = []
+    envs = results["envs"]
+    lines.append("Sampling, env steps/s on all cores (median of %d interleaved repeats)\n"
+                 % results["args"]["repeats"])
+    lines.append("| env | (a) raw | (b) stock runner | (c) lean runner | (c)/(a) | (c)/(b) | "
+                 "raw, runner's envs round-robin | (c)/that |")
+    lines.append("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name, r in envs.items():
+        s = r.get("sampling")
+        if not s:
+            continue
+        a, b, c, v = (s[k]["steps_per_s"] for k in ("raw", "stock", "lean", "raw_vec"))
+        lines.append(f"| {ENVS[name]['label']} | {_fmt(a)} | {_fmt(b)} | {_fmt(c)} | "
+                     f"{c / a:.0%} | {c / b:.1f}x | {_fmt(v)} | {c / v:.0%} |")
+    lines.append("")
+    lines.append("Training (d), env steps per wall second over whole aux cycles; share of "
+                 "wall time sampling / policy phase / aux phase")
+    lines.append("")
+    lines.append("| env | batch | MAPPG (d) | (d)/(a) | MAPPG shares | MAPPO | MAPPO shares | "
+                 "MAPPG/MAPPO wall |")
+    lines.append("|---|---:|---:|---:|---|---:|---|---:|")
+    for name, r in envs.items():
+        t = r.get("training")
+        if not t:
+            continue
+        a = r.get("sampling", {}).get("raw", {}).get("steps_per_s", float("nan"))
+        g, o = t["mappg"], t["mappo"]
+
+        def shares(x):
+            return f"{x['share_sampling']:.0%} / {x['share_policy']:.0%} / {x['share_aux']:.0%}"
+
+        lines.append(f"| {ENVS[name]['label']} | {t['train_batch']} | {_fmt(g['steps_per_s'])} | "
+                     f"{g['steps_per_s'] / a:.0%} | {shares(g)} | {_fmt(o['steps_per_s'])} | "
+                     f"{shares(o)} | {t['mappg_over_mappo_wall']:.2f} |")
+    lines.append("")
+    lines.append("Peak RSS per process, MB")
+    lines.append("")
+    lines.append("| env | raw worker | stock runner | lean runner | MAPPG runner | driver (all learners) |")
+    lines.append("|---|---:|---:|---:|---:|---:|")
+    for name, r in envs.items():
+        s, t = r.get("sampling", {}), r.get("training", {})
+
+        def rss(x):
+            vals = [v["rss_mb"] for v in x.get("runners", [])] if x else []
+            return _fmt(max(vals)) if vals else "n/a"
+
+        mappg_rss = max(t["mappg"]["runner_rss_mb"]) if t else float("nan")
+        lines.append(f"| {ENVS[name]['label']} | {_fmt(s.get('raw', {}).get('rss_mb', float('nan')))} | "
+                     f"{rss(s.get('stock'))} | {rss(s.get('lean'))} | {_fmt(mappg_rss)} | "
+                     f"{_fmt(results['driver_rss_mb'])} |")
+    m = results["machine"]
+    lines.append("")
+    lines.append(f"Machine: {m.get('cpu_model')}, {m.get('cpus')} CPUs, {m.get('memory_gb')} GB; "
+                 f"{m.get('platform')}; Python {m.get('python')}, ray {m.get('ray')}, "
+                 f"torch {m.get('torch')}. Load average before {results['loadavg_before']}, "
+                 f"after {results['loadavg_after']}. Runners: "
+                 f"{results['defaults']['num_env_runners']} x "
+                 f"{results['defaults']['num_envs_per_env_runner']} envs, "
+                 f"{results['defaults']['num_cpus_per_env_runner']} CPU each. "
+                 f"Total {results['seconds']:.0f} s" + (" (--quick: not meaningful)" if results["args"]["quick"] else "") + ".")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--envs", nargs="+", choices=sorted(ENVS), default=None,
+                   help="envs to run (default: all; --quick: spread3)")
+    p.add_argument("--quick", action="store_true", help="tiny smoke run (< 2 minutes)")
+    p.add_argument("--repeats", type=int, default=None, help="interleaved repeats of (a)-(c) (3)")
+    p.add_argument("--raw-seconds", type=float, default=None, help="seconds per raw measurement (5)")
+    p.add_argument("--sample-steps", type=int, default=None,
+                   help="env steps per runner per sample() call (default: train batch / runners)")
+    p.add_argument("--sample-calls", type=int, default=None, help="sample() calls per measurement (2)")
+    p.add_argument("--cycles", type=int, default=None, help="aux cycles of training measured (2)")
+    p.add_argument("--skip-training", action="store_true", help="only (a)-(c)")
+    p.add_argument("--json", default="throughput.json", help="output file (throughput.json)")
+    args = p.parse_args(argv)
+    q = args.quick
+    args.envs = args.envs or (["spread3"] if q else ["spread3", "spread8", "walker"])
+    args.repeats = args.repeats or (1 if q else 3)
+    args.raw_seconds = args.raw_seconds or (1.0 if q else 5.0)
+    args.sample_calls = args.sample_calls or (1 if q else 2)
+    args.cycles = args.cycles or (1 if q else 2)
+
+    sys.path.insert(0, REPO)
+    import ray
+
+    import rllib_mappg  # noqa: F401  (registers the envs)
+    from rllib_mappg import MAPPGConfig
+
+    defaults = MAPPGConfig()
+    if args.sample_steps is None:
+        args.sample_steps = 200 if q else max(
+            64, int(defaults.train_batch_size_per_learner) // max(1, int(defaults.num_env_runners)))
+    t_start = time.perf_counter()
+    results: Dict[str, Any] = {
+        "machine": machine_info(),
+        "args": vars(args),
+        "defaults": {k: getattr(defaults, k) for k in (
+            "num_env_runners", "num_envs_per_env_runner", "num_cpus_per_env_runner",
+            "torch_threads_per_learner")},
+        "loadavg_before": _loadavg(),
+        "envs": {},
+    }
+    ray.init(num_cpus=os.cpu_count() or 2, include_dashboard=False, log_to_driver=False,
+             ignore_reinit_error=True)
+    try:
+        for name in args.envs:
+            print(f"== {ENVS[name]['label']}", flush=True)
+            entry: Dict[str, Any] = {}
+            entry["sampling"] = measure_sampling(name, args)
+            if not args.skip_training:
+                entry["training"] = measure_training(name, args)
+            s, t = entry["sampling"], entry.get("training")
+            a = s["raw"]["steps_per_s"]
+            entry["ratios"] = {
+                "lean_over_raw": s["lean"]["steps_per_s"] / a,
+                "lean_over_raw_round_robin": s["lean"]["steps_per_s"] / s["raw_vec"]["steps_per_s"],
+                "lean_over_stock": s["lean"]["steps_per_s"] / s["stock"]["steps_per_s"],
+            }
+            if t:
+                entry["ratios"].update({
+                    "mappg_train_over_raw": t["mappg"]["steps_per_s"] / a,
+                    "mappo_train_over_raw": t["mappo"]["steps_per_s"] / a,
+                    "mappg_over_mappo_wall": t["mappg_over_mappo_wall"],
+                })
+            results["envs"][name] = entry
+    finally:
+        ray.shutdown()
+    results["driver_rss_mb"] = _maxrss_mb()
+    results["loadavg_after"] = _loadavg()
+    results["seconds"] = time.perf_counter() - t_start
+    table = tables(results)
+    results["table_markdown"] = table
+    print()
+    print(table)
+    with open(args.json, "w") as f:
+        json.dump(results, f, indent=2, default=str)
+    print(f"\nwrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
