@@ -23,6 +23,13 @@ SHAPE_CASES = [
 ]
 
 
+
+def _assert_same_obs(env, obs, ref_obs, ref):
+    """Every agent's local obs and the global state equal the reference env's."""
+    for a in env.possible_agents:
+        np.testing.assert_array_equal(obs[a]["obs"], ref_obs[a])
+        np.testing.assert_array_equal(obs[a]["state"], ref.state())
+
 def _random_actions(env, rng):
     return {a: int(rng.integers(env.action_spaces[a].n)) for a in env.possible_agents}
 
@@ -137,9 +144,7 @@ def test_original_variant_matches_reference_env(cfg, combine, from_world):
         obs, _ = env.reset(seed=100 + episode)
         ref_obs, _ = ref.reset(seed=100 + episode)
         for t in range(25):
-            for a in env.possible_agents:
-                np.testing.assert_array_equal(obs[a]["obs"], ref_obs[a])
-                np.testing.assert_array_equal(obs[a]["state"], ref.state())
+            _assert_same_obs(env, obs, ref_obs, ref)
             actions = _random_actions(env, rng)
             obs, rew, terms, truncs, _ = env.step(actions)
             ref_obs, ref_rew, ref_terms, ref_truncs, _ = ref.step(actions)
@@ -164,9 +169,7 @@ def test_mpe2_variant_matches_official_parallel_env(scenario, kwargs):
     obs, _ = env.reset(seed=9)
     ref_obs, _ = ref.reset(seed=9)
     for t in range(25):
-        for a in env.possible_agents:
-            np.testing.assert_array_equal(obs[a]["obs"], ref_obs[a])
-            np.testing.assert_array_equal(obs[a]["state"], ref.state())
+        _assert_same_obs(env, obs, ref_obs, ref)
         actions = _random_actions(env, rng)
         obs, rew, terms, truncs, _ = env.step(actions)
         ref_obs, ref_rew, _, ref_truncs, _ = ref.step(actions)
