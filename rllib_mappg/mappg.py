@@ -31,7 +31,7 @@ from ray.rllib.utils.metrics import (
 )
 
 from rllib_mappg.callbacks import TeamReturnCallback
-from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
+from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
 from rllib_mappg.schedules import MD_ANNEAL_MODES, md_step_size
 from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
 from rllib_mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS, check_model_config
@@ -91,8 +91,14 @@ class MAPPGConfig(AlgorithmConfig):
         use_lean_env_runner (True): sample with
             ``rllib_mappg.env_runners.LeanMultiAgentEnvRunner`` (same episodes and
             metrics as RLlib's stock ``MultiAgentEnvRunner``, 2-3x faster on 2
-            cores); False: the stock runner. Applies while ``env_runner_cls`` is
-            either of the two; any other ``env_runner_cls`` is left alone.
+            cores); False: the stock runner (as
+            ``rllib_mappg.env_runners.SeededMultiAgentEnvRunner``). Applies while
+            ``env_runner_cls`` is one of these; any other ``env_runner_cls`` is
+            left alone. Both give every sub-env of every runner (training and
+            evaluation) an independent random stream, from ``seed`` when it is set
+            (reproducible) and from fresh entropy otherwise; RLlib's own runner
+            leaves all sub-envs on one stream without a seed and overlaps the
+            runners' streams with one.
         num_env_runners (2) x num_envs_per_env_runner (32), num_cpus_per_env_runner
             (0.5): two runner processes sample in parallel, one core each, while the
             learner in the driver waits; then the learner runs while the runners
@@ -146,6 +152,7 @@ class MAPPGConfig(AlgorithmConfig):
         self._model_config = {}
         # Policy phase.
         self.lambda_ = 0.95
+        self.bootstrap_time_limit = True
         self.clip_param = 0.2
         self.vf_clip_param = 0.2
         self.use_value_clip = True
@@ -173,6 +180,7 @@ class MAPPGConfig(AlgorithmConfig):
         self,
         *,
         lambda_: float = NotProvided,
+        bootstrap_time_limit: bool = NotProvided,
         clip_param: float = NotProvided,
         vf_clip_param: float = NotProvided,
         use_value_clip: bool = NotProvided,
@@ -304,9 +312,11 @@ class MAPPGConfig(AlgorithmConfig):
                 "Invalid MAPPG config: torch_threads_per_learner must be None or an int "
                 f">= 1, got {threads!r}."
             )
-        if self.env_runner_cls in (None, MultiAgentEnvRunner, LeanMultiAgentEnvRunner):
+        if self.env_runner_cls in (None, MultiAgentEnvRunner, SeededMultiAgentEnvRunner,
+                                   LeanMultiAgentEnvRunner):
             self.env_runner_cls = (
-                LeanMultiAgentEnvRunner if self.use_lean_env_runner else MultiAgentEnvRunner
+                LeanMultiAgentEnvRunner if self.use_lean_env_runner
+                else SeededMultiAgentEnvRunner
             )
         check_model_config(self._model_config if isinstance(self._model_config, dict) else {})
         if not self.is_multi_agent and self.env is not None:
@@ -333,6 +343,8 @@ class MAPPGConfig(AlgorithmConfig):
         def bad(msg: str) -> None:
             raise ValueError(f"Invalid MAPPG config: {msg}")
 
+        if not isinstance(self.bootstrap_time_limit, (bool,)):
+            bad(f"bootstrap_time_limit must be a bool, got {self.bootstrap_time_limit!r}.")
         if int(self.aux_interval) < 1:
             bad(f"aux_interval (K_aux) must be >= 1, got {self.aux_interval}.")
         for key in ("aux_epochs", "aux_critic_epochs"):

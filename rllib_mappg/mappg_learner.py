@@ -55,7 +55,11 @@ class MAPPGLearner(Learner, abc.ABC):
             # comes out of the same critic pass, and compute GAE last.
             self._learner_connector.prepend(AddOneTsToEpisodesAndTruncate())
             self._learner_connector.append(
-                CentralisedCriticGAE(gamma=self.config.gamma, lambda_=self.config.lambda_)
+                CentralisedCriticGAE(
+                    gamma=self.config.gamma,
+                    lambda_=self.config.lambda_,
+                    bootstrap_time_limit=self.config.bootstrap_time_limit,
+                )
             )
 
     @classmethod

@@ -22,6 +22,17 @@ from ray.rllib.utils.typing import EpisodeType
 from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
 
 
+def _valid_rows(module_batch: Dict[str, Any], episode_lens: List[int], unpad) -> np.ndarray:
+    """Boolean mask of the real steps in the unpadded (episode-concatenated) rows."""
+    if Columns.LOSS_MASK in module_batch:
+        return unpad(module_batch[Columns.LOSS_MASK]).astype(bool)
+    # No loss mask (a pipeline without AddOneTsToEpisodesAndTruncate's column):
+    # every episode still ends in its bootstrap row.
+    valid = np.ones(int(sum(episode_lens)), dtype=bool)
+    valid[np.cumsum(episode_lens) - 1] = False
+    return valid
+
+
 class CentralisedCriticGAE(ConnectorV2):
     """Learner connector piece: advantages and value targets from V_phi(s).
 
@@ -32,7 +43,11 @@ class CentralisedCriticGAE(ConnectorV2):
     bootstrap step. Adds, per actor module:
 
     - ``advantages``: GAE(gamma, lambda) on de-normalised critic values,
-      standardised over the module's batch (MAPPO's advantage normalisation);
+      standardised with the mean and std of the module's *valid* steps (MAPPO's
+      advantage normalisation over active steps). The bootstrap row that
+      ``AddOneTsToEpisodesAndTruncate`` appends to every episode (and any zero
+      padding) is left out: its "advantage" runs on into the next episode's
+      values and is noise;
     - ``value_targets``: the returns R_hat (returns scale, not normalised), the
       targets of both the critic and the aux value head;
     - ``vf_preds``: the critic's normalised predictions, for value clipping.
@@ -40,13 +55,19 @@ class CentralisedCriticGAE(ConnectorV2):
     Args:
         gamma: discount factor.
         lambda_: GAE lambda.
+        bootstrap_time_limit: True (RLlib's rule): an episode the env truncated
+            (time limit) bootstraps from V(s_T). False (the official MAPPO code's
+            rule, ``use_proper_time_limits=False``): the time limit is treated as a
+            terminal state, no bootstrap. Chunks of episodes that go on in the next
+            ``sample()`` call always bootstrap.
     """
 
     def __init__(self, input_observation_space=None, input_action_space=None, *,
-                 gamma: float, lambda_: float):
+                 gamma: float, lambda_: float, bootstrap_time_limit: bool = True):
         super().__init__(input_observation_space, input_action_space)
         self.gamma = gamma
         self.lambda_ = lambda_
+        self.bootstrap_time_limit = bootstrap_time_limit
 
     @override(ConnectorV2)
     def __call__(self, *, rl_module: MultiRLModule, episodes: List[EpisodeType],
@@ -55,6 +76,11 @@ class CentralisedCriticGAE(ConnectorV2):
         sa_episodes = list(
             self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False)
         )
+        # AddOneTsToEpisodesAndTruncate marks every single-agent chunk truncated, so
+        # whether the *env* truncated it is read off its multi-agent episode.
+        env_truncated_ids = {
+            e.id_ for e in episodes if getattr(e, "is_truncated", False)
+        }
         for module_id, module_batch in batch.items():
             if module_id == CRITIC_MODULE_ID:
                 continue
@@ -63,7 +89,8 @@ class CentralisedCriticGAE(ConnectorV2):
             with torch.no_grad():
                 vf_norm = critic.values_from_state(state)
                 vf = critic.value_norm.denormalize(vf_norm)
-            episode_lens = [len(e) for e in sa_episodes if e.module_id in (None, module_id)]
+            module_episodes = [e for e in sa_episodes if e.module_id in (None, module_id)]
+            episode_lens = [len(e) for e in module_episodes]
 
             def unpad(x):
                 if isinstance(x, torch.Tensor):
@@ -71,16 +98,25 @@ class CentralisedCriticGAE(ConnectorV2):
                 return unpad_data_if_necessary(episode_lens, np.asarray(x))
 
             values = unpad(vf)
+            terminateds = unpad(module_batch[Columns.TERMINATEDS]).astype(np.float32)
+            truncateds = unpad(module_batch[Columns.TRUNCATEDS]).astype(np.float32)
+            if not self.bootstrap_time_limit:
+                ends = np.cumsum(episode_lens) - 2  # last real step of each episode
+                for end, e in zip(ends, module_episodes):
+                    if e.multi_agent_episode_id in env_truncated_ids:
+                        terminateds[end] = 1.0
             targets = compute_value_targets(
                 values=values,
                 rewards=unpad(module_batch[Columns.REWARDS]),
-                terminateds=unpad(module_batch[Columns.TERMINATEDS]).astype(np.float32),
-                truncateds=unpad(module_batch[Columns.TRUNCATEDS]).astype(np.float32),
+                terminateds=terminateds,
+                truncateds=truncateds,
                 gamma=self.gamma,
                 lambda_=self.lambda_,
             )
             advantages = targets - values
-            advantages = (advantages - advantages.mean()) / max(1e-4, advantages.std())
+            valid = _valid_rows(module_batch, episode_lens, unpad)
+            adv_valid = advantages[valid]
+            advantages = (advantages - adv_valid.mean()) / max(1e-4, adv_valid.std())
             if module.is_stateful():
                 max_seq_len = module.model_config["max_seq_len"]
                 advantages, targets = (

@@ -37,8 +37,11 @@ stock runner's keys, logged once per ``sample()`` call instead of once per step.
 
 Everything else is inherited: construction, ``get_state``/``set_state`` (weight
 sync), ``get_spaces``, checkpointing, ``make_module``, fault tolerance of the
-runner actor. For the same seeds, module weights and torch RNG state it produces
-the same episodes as the stock runner (tests/env_runners).
+runner actor. Sub-envs are seeded at each initial reset as
+``SeededMultiAgentEnvRunner`` seeds them (one independent stream per sub-env and
+runner, see ``rllib_mappg.env_runners.seeding``); for the same seeds, module
+weights and torch RNG state it produces the same episodes as that runner
+(tests/env_runners).
 
 Where the lean loop does not apply, ``sample()`` falls back to the stock loop
 (decided once, logged once): custom env-to-module / module-to-env connectors or
@@ -100,6 +103,8 @@ from ray.rllib.utils.spaces.space_utils import (
     get_base_struct_from_space,
     unsquash_action,
 )
+
+from rllib_mappg.env_runners.seeded_multi_agent_env_runner import SeededMultiAgentEnvRunner
 
 torch, _ = try_import_torch()
 logger = logging.getLogger(__name__)
@@ -405,7 +410,7 @@ def _box_bounds(space):
     return space.low, space.high, space.high - space.low, bounded, is_float
 
 
-class LeanMultiAgentEnvRunner(MultiAgentEnvRunner):
+class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
     """``MultiAgentEnvRunner`` with a lockstep, batched sampling loop (see module doc).
 
     Drop-in replacement: ``config.env_runners(env_runner_cls=LeanMultiAgentEnvRunner)``.
@@ -780,14 +785,15 @@ class LeanMultiAgentEnvRunner(MultiAgentEnvRunner):
         """Reset every sub-env and start new episodes (discarding ongoing ones)."""
         self._ongoing_episodes_for_metrics.clear()
         self._prev_forward = None
-        seed = self._seed if self._needs_initial_reset else None
+        seeds = (self._sub_env_seeder.next_seeds(self.num_envs)
+                 if self._needs_initial_reset else [None] * self.num_envs)
         for i in range(self.num_envs):
             self._slots[i] = _Slot()
             self._slots[i].episode = self._new_shell(i)
         t = time.perf_counter()
         results = []
         for i, env in enumerate(self._sub_envs):
-            results.append(env.reset(seed=None if seed is None else seed + i))
+            results.append(env.reset(seed=seeds[i]))
         self.metrics.log_value(ENV_RESET_TIMER, time.perf_counter() - t, reduce="ema")
         for i, (obs, infos) in enumerate(results):
             self._start_episode(i, obs, infos)

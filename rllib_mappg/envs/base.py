@@ -21,6 +21,7 @@ __all__ = ["GlobalStateMultiAgentEnv", "COMMON_CONFIG_DEFAULTS", "check_config_k
 COMMON_CONFIG_DEFAULTS: dict[str, Any] = {
     "pad_observations": False,
     "agent_id_in_obs": False,
+    "time_in_state": False,
 }
 
 
@@ -85,6 +86,13 @@ class GlobalStateMultiAgentEnv(MultiAgentEnv):
         With both set, all agents have identical observation spaces and can share
         one policy network. Layout: ``[own obs | zeros | one-hot id]``, so the id
         sits at the same position for every agent.
+        time_in_state (bool, default False): append the elapsed fraction of the
+            episode limit, t / episode_limit (0 at reset, 1 at the limit), to the
+            global state. The centralised critic (and the actors' aux value head)
+            can then tell how much of a fixed-length episode is left, which a
+            critic on the state alone cannot; needed when the time limit is treated
+            as terminal (``MAPPGConfig.bootstrap_time_limit=False``). Actors never
+            see it.
 
     Args:
         par_env: A PettingZoo ``ParallelEnv`` that has ``state()``.
@@ -92,7 +100,9 @@ class GlobalStateMultiAgentEnv(MultiAgentEnv):
         agent_id_in_obs: See above.
         state_dim: Size of ``state()``; derived from ``par_env.state_space`` if it
             has one, otherwise from ``state()`` after a reset.
-        episode_limit: Maximum episode length in env steps (informational).
+        episode_limit: Maximum episode length in env steps; required for
+            ``time_in_state``.
+        time_in_state: See above.
     """
 
     #: How the team return (what each agent's episode return equals) is defined.
@@ -112,9 +122,14 @@ class GlobalStateMultiAgentEnv(MultiAgentEnv):
         agent_id_in_obs: bool = False,
         state_dim: int | None = None,
         episode_limit: int | None = None,
+        time_in_state: bool = False,
     ) -> None:
         super().__init__()
         self.par_env = par_env
+        self.time_in_state = _as_bool(time_in_state, "time_in_state")
+        if self.time_in_state and not episode_limit:
+            raise ValueError("env_config['time_in_state'] needs an env with an episode limit.")
+        self._t = 0
         self.pad_observations = _as_bool(pad_observations, "pad_observations")
         self.agent_id_in_obs = _as_bool(agent_id_in_obs, "agent_id_in_obs")
         self.episode_limit = episode_limit
@@ -129,7 +144,10 @@ class GlobalStateMultiAgentEnv(MultiAgentEnv):
             a: int(np.prod(par_env.observation_space(a).shape)) for a in self.possible_agents
         }
         #: Size of the global state.
-        self.state_dim: int = int(state_dim) if state_dim is not None else self._infer_state_dim()
+        #: Size of the wrapped env's state (without the time feature).
+        self.raw_state_dim: int = int(state_dim) if state_dim is not None else self._infer_state_dim()
+        #: Size of the global state this env emits.
+        self.state_dim: int = self.raw_state_dim + int(self.time_in_state)
 
         max_dim = max(self.local_obs_dims.values())
         # Constant tail appended to each agent's obs ([zeros | one-hot]). Precomputed
@@ -197,6 +215,8 @@ class GlobalStateMultiAgentEnv(MultiAgentEnv):
 
     def _wrap_obs(self, raw_obs: Mapping[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
         state = self._global_state()
+        if self.time_in_state:
+            state = np.append(state, np.float32(self._t / self.episode_limit))
         state.flags.writeable = False
         return {a: {"obs": self._local_obs(a, o), "state": state} for a, o in raw_obs.items()}
 
@@ -207,12 +227,14 @@ class GlobalStateMultiAgentEnv(MultiAgentEnv):
         raw_obs, _ = self.par_env.reset(seed=seed, options=options)
         self.agents = list(self.par_env.agents)
         self._episode_over = False
+        self._t = 0
         return self._wrap_obs(raw_obs), {a: {} for a in raw_obs}
 
     def step(self, action_dict: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         if self._episode_over:
             raise RuntimeError("step() called on a finished (or never reset) episode; call reset() first.")
         raw_obs, raw_rew, raw_term, raw_trunc, _ = self.par_env.step(action_dict)
+        self._t += 1
 
         team = self._team_reward(raw_rew)
         rewards = {a: team for a in raw_rew}

@@ -182,6 +182,7 @@ class MaMuJoCoEnv(GlobalStateMultiAgentEnv):
         max_episode_steps (int, default 1000): episode limit in env steps; the
             episode is truncated after it (terminated earlier if the robot
             falls, for tasks with a health check).
+        time_in_state (bool, default False): see :class:`GlobalStateMultiAgentEnv`.
         pad_observations (bool, default False), agent_id_in_obs (bool, default
             False): see :class:`GlobalStateMultiAgentEnv`; agents of e.g.
             HalfCheetah 6x1, Hopper 3x1 and Humanoid 9|8 have unequal obs sizes.
@@ -238,6 +239,7 @@ class MaMuJoCoEnv(GlobalStateMultiAgentEnv):
             MaMuJoCoParallel(par_env, index_obs=scenario in _INDEXABLE_LOCAL_OBS),
             pad_observations=cfg["pad_observations"],
             agent_id_in_obs=cfg["agent_id_in_obs"],
+            time_in_state=cfg["time_in_state"],
             episode_limit=int(limit),
         )
 

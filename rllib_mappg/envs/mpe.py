@@ -324,7 +324,8 @@ class MPEEnv(GlobalStateMultiAgentEnv):
             (physics order, landmark spawn range, rewards); "mpe2" uses mpe2 as is
             with team reward = sum of mpe2's per-agent rewards.
         pad_observations (bool, default False), agent_id_in_obs (bool, default
-            False): see :class:`GlobalStateMultiAgentEnv`. Speaker-Listener is the
+            False), time_in_state (bool, default False): see
+            :class:`GlobalStateMultiAgentEnv`. Speaker-Listener is the
             only scenario with unequal obs sizes (speaker 3, listener 11).
 
     Attributes:
@@ -391,6 +392,7 @@ class MPEEnv(GlobalStateMultiAgentEnv):
             MPEParallel(raw),
             pad_observations=cfg["pad_observations"],
             agent_id_in_obs=cfg["agent_id_in_obs"],
+            time_in_state=cfg["time_in_state"],
             episode_limit=int(max_cycles),
         )
 

@@ -20,7 +20,7 @@ from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.tune.registry import register_env
 
 from rllib_mappg.callbacks import TEAM_RETURN_KEY, TeamReturnCallback
-from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
+from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
 from tests.test_mappg import tiny
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -37,9 +37,13 @@ def walker_config():
 
 
 def runner_pair(config):
-    """A stock and a lean local runner with the same module weights."""
+    """A stock and a lean local runner with the same module weights.
+
+    The stock loop runs in ``SeededMultiAgentEnvRunner`` (RLlib's runner with the
+    package's per-sub-env seeding, which the lean runner shares).
+    """
     config.validate()
-    stock = MultiAgentEnvRunner(config=config, worker_index=0)
+    stock = SeededMultiAgentEnvRunner(config=config, worker_index=0)
     lean = LeanMultiAgentEnvRunner(config=config, worker_index=0)
     assert lean._lean_reason is None
     lean.set_state(stock.get_state())

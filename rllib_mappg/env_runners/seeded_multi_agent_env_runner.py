@@ -1,0 +1,35 @@
+"""RLlib's stock ``MultiAgentEnvRunner`` with independent streams per sub-env."""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Tuple
+
+from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+from ray.rllib.utils.annotations import override
+
+from rllib_mappg.env_runners.seeding import make_seeder
+
+
+class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
+    """The stock runner, except how sub-envs are seeded at their initial reset.
+
+    RLlib seeds sub-env i of runner k with ``seed + k + i`` and, without a seed,
+    leaves every sub-env on the stream its env pre-check set with ``reset(seed=42)``
+    (see ``rllib_mappg.env_runners.seeding``). Only the seed handed to the initial
+    reset changes here; sampling is RLlib's own. ``MAPPGConfig`` uses this class
+    for ``use_lean_env_runner=False``.
+    """
+
+    @override(MultiAgentEnvRunner)
+    def __init__(self, config, **kwargs):
+        super().__init__(config=config, **kwargs)
+        self._sub_env_seeder = make_seeder(self)
+
+    @override(MultiAgentEnvRunner)
+    def _try_env_reset(self, *, seed: Optional[int] = None,
+                       options: Optional[dict] = None) -> Tuple[Any, Any]:
+        # RLlib passes `self._seed` exactly at the initial reset and None at
+        # every later one (which must keep each sub-env's running stream).
+        if self._needs_initial_reset and getattr(self, "_sub_env_seeder", None) is not None:
+            seed = self._sub_env_seeder.next_seeds(self.num_envs)
+        return super()._try_env_reset(seed=seed, options=options)

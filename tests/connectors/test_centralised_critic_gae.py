@@ -1,0 +1,112 @@
+"""CentralisedCriticGAE: advantages and targets of real sampled episodes, by hand.
+
+GAE is recomputed here with a plain loop per episode from the critic's values,
+then standardised over the real steps only (not the bootstrap row RLlib appends
+to each episode, nor zero padding), and compared with what the learner's
+connector pipeline puts into the train batch.
+"""
+
+import numpy as np
+import pytest
+import torch
+
+from ray.rllib.connectors.connector_v2 import ConnectorV2
+from ray.rllib.core.columns import Columns
+from ray.rllib.evaluation.postprocessing import Postprocessing
+
+from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+from tests.test_mappg import tiny
+
+GAMMA, LAMBDA = 0.9, 0.8
+
+
+def hand_gae(rewards, values, bootstrap, gamma=GAMMA, lam=LAMBDA):
+    """values has one more entry than rewards: V(s_T); bootstrap=False zeroes it."""
+    v_next = list(values[1:])
+    if not bootstrap:
+        v_next[-1] = 0.0
+    adv, running = [], 0.0
+    for t in reversed(range(len(rewards))):
+        delta = rewards[t] + gamma * v_next[t] - values[t]
+        running = delta + gamma * lam * running
+        adv.append(running)
+    adv = np.array(adv[::-1])
+    return adv, adv + np.array(values[:-1])
+
+
+def run_pipeline(bootstrap_time_limit, time_in_state):
+    env_config = {"scenario": "simple_spread_v3", "N": 3, "time_in_state": time_in_state}
+    # 2 envs x 40 steps: one finished (truncated at 25) and one unfinished chunk each.
+    algo = tiny(config_cls=__import__("rllib_mappg").MAPPOConfig, env_config=env_config,
+                gamma=GAMMA, lambda_=LAMBDA, train_batch_size_per_learner=80,
+                bootstrap_time_limit=bootstrap_time_limit).build_algo()
+    try:
+        # A few updates so the critic's values and ValueNorm are not trivial.
+        for _ in range(2):
+            algo.train()
+        learner = algo.learner_group._learner
+        episodes = algo.env_runner.sample(num_timesteps=80, explore=True)
+        critic = learner.module[CRITIC_MODULE_ID].unwrapped()
+        expected_adv, expected_targets, env_truncated = [], [], []
+        for sa in ConnectorV2.single_agent_episode_iterator(
+                episodes, agents_that_stepped_only=False):
+            states = np.asarray(sa.get_observations(slice(0, len(sa) + 1))["state"])
+            with torch.no_grad():
+                values = critic.denormalized_values(torch.as_tensor(states)).numpy()
+            finished = sa.is_truncated and len(sa) + sa.t_started == 25
+            bootstrap = bootstrap_time_limit or not finished
+            adv, targets = hand_gae(sa.get_rewards(), values.tolist(), bootstrap)
+            expected_adv.append(adv)
+            expected_targets.append(targets)
+            env_truncated.append(finished)
+        batch = learner._learner_connector(
+            rl_module=learner.module, batch={}, episodes=episodes, shared_data={},
+            metrics=learner.metrics)
+        module_batch = batch["shared_policy"]
+        mask = module_batch[Columns.LOSS_MASK].numpy().astype(bool)
+        got_adv = module_batch[Postprocessing.ADVANTAGES].numpy()[mask]
+        got_targets = module_batch[Postprocessing.VALUE_TARGETS].numpy()[mask]
+    finally:
+        algo.stop()
+    return expected_adv, expected_targets, env_truncated, got_adv, got_targets, mask
+
+
+@pytest.mark.parametrize("bootstrap_time_limit", [True, False])
+def test_advantages_standardised_over_real_steps_and_time_limit_rule(bootstrap_time_limit):
+    exp_adv, exp_targets, env_truncated, got_adv, got_targets, mask = run_pipeline(
+        bootstrap_time_limit, time_in_state=not bootstrap_time_limit)
+    # Both finished (time-limit) and unfinished episode chunks are in the batch.
+    assert any(env_truncated) and not all(env_truncated)
+    raw = np.concatenate(exp_adv)
+    expected = (raw - raw.mean()) / max(1e-4, raw.std())
+    assert got_adv.shape == expected.shape
+    np.testing.assert_allclose(got_targets, np.concatenate(exp_targets), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(got_adv, expected, rtol=1e-4, atol=1e-4)
+    # Padding and bootstrap rows exist, and the real steps have mean 0 / std 1.
+    assert (~mask).sum() > 0
+    assert abs(got_adv.mean()) < 1e-5 and abs(got_adv.std() - 1) < 1e-4
+
+
+def test_time_in_state_appends_elapsed_fraction_of_the_limit():
+    from rllib_mappg.envs.mpe import MPEEnv
+
+    env = MPEEnv({"scenario": "simple_spread_v3", "N": 3, "time_in_state": True})
+    plain = MPEEnv({"scenario": "simple_spread_v3", "N": 3})
+    assert env.observation_spaces["agent_0"]["state"].shape == (plain.state_dim + 1,)
+    obs, _ = env.reset(seed=3)
+    obs_plain, _ = plain.reset(seed=3)
+    np.testing.assert_array_equal(obs["agent_0"]["state"][:-1], obs_plain["agent_0"]["state"])
+    assert obs["agent_0"]["state"][-1] == 0.0
+    # The actors' local observation is unchanged.
+    np.testing.assert_array_equal(obs["agent_1"]["obs"], obs_plain["agent_1"]["obs"])
+    actions = {a: 0 for a in env.possible_agents}
+    for t in range(1, 26):
+        obs, _, _, trunc, _ = env.step(actions)
+    assert obs["agent_0"]["state"][-1] == pytest.approx(1.0) and trunc["__all__"]
+    with pytest.raises(ValueError, match="time_in_state"):
+        MPEEnv({"scenario": "simple_spread_v3", "time_in_state": "yes"})
+
+
+def test_bootstrap_time_limit_must_be_a_bool():
+    with pytest.raises(ValueError, match="bootstrap_time_limit must be a bool"):
+        tiny(bootstrap_time_limit="no").validate()
