@@ -335,7 +335,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         failed = run_studies(studies, root, printer=_make_printer()(many_trials=True))
     except ValueError as e:
         raise CLIError(f"Invalid reproduction config: {e}")
-    report = write_report(root)
+    metrics = {study.metric for study in studies}
+    report = write_report(root, metric=metrics.pop() if len(metrics) == 1 else "eval")
     print(f"Report: {report}", flush=True)
     if failed:
         print(f"{failed} trial(s) failed; see their error.txt under {root}", file=sys.stderr)
@@ -347,7 +348,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from rllib_mappg.experiments.report import write_report
 
     try:
-        report = write_report(Path(args.results), Path(args.output) if args.output else None)
+        report = write_report(Path(args.results), Path(args.output) if args.output else None,
+                              metric=args.metric)
     except (FileNotFoundError, ValueError) as e:
         raise CLIError(str(e))
     print(f"Report: {report}")
@@ -398,6 +400,10 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="Regenerate tables and figures from saved results.")
     report.add_argument("results", help="Results root written by `rllib reproduce`")
     report.add_argument("--output", help="Where to write the report (default: the results root)")
+    report.add_argument("--metric", default="eval", choices=["eval", "train"],
+                        help="Score greedy evaluations (eval, default) or the training "
+                        "iterations' team return (train, the official MAPPO code's logged "
+                        "convention)")
     report.set_defaults(func=cmd_report)
     return parser
 

@@ -76,6 +76,8 @@ class MAPPGConfig(AlgorithmConfig):
     Policy phase (MAPPO; defaults from marlbenchmark/on-policy's MPE scripts):
         lr (7e-4), gamma (0.99), lambda_ (0.95): Adam step size, discount, GAE lambda.
         clip_param (0.2): PPO ratio clip epsilon.
+        adam_eps (1e-8): Adam's epsilon for every module (torch's default; the
+            official MAPPO code uses 1e-5).
         vf_clip_param (0.2): value clipping range, in normalised-value units;
             ``use_value_clip`` (True) switches it on.
         use_huber (True), huber_delta (10.0): Huber instead of squared value error.
@@ -153,6 +155,7 @@ class MAPPGConfig(AlgorithmConfig):
         # Policy phase.
         self.lambda_ = 0.95
         self.bootstrap_time_limit = True
+        self.adam_eps = 1e-8
         self.clip_param = 0.2
         self.vf_clip_param = 0.2
         self.use_value_clip = True
@@ -181,6 +184,7 @@ class MAPPGConfig(AlgorithmConfig):
         *,
         lambda_: float = NotProvided,
         bootstrap_time_limit: bool = NotProvided,
+        adam_eps: float = NotProvided,
         clip_param: float = NotProvided,
         vf_clip_param: float = NotProvided,
         use_value_clip: bool = NotProvided,
@@ -345,6 +349,8 @@ class MAPPGConfig(AlgorithmConfig):
 
         if not isinstance(self.bootstrap_time_limit, (bool,)):
             bad(f"bootstrap_time_limit must be a bool, got {self.bootstrap_time_limit!r}.")
+        if not float(self.adam_eps) > 0:
+            bad(f"adam_eps must be > 0, got {self.adam_eps}.")
         if int(self.aux_interval) < 1:
             bad(f"aux_interval (K_aux) must be >= 1, got {self.aux_interval}.")
         for key in ("aux_epochs", "aux_critic_epochs"):

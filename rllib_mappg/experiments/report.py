@@ -19,11 +19,31 @@ from rllib_mappg.callbacks import TEAM_RETURN_KEY
 from rllib_mappg.experiments.spec import ALGOS, TASKS
 from rllib_mappg.experiments.stats import LAST_K, align, compare, confidence_band, last_k_mean
 
-History = Tuple[List[float], List[float]]  # (env steps, greedy team returns)
+History = Tuple[List[float], List[float]]  # (env steps, team returns)
+
+#: Report metric -> (where in a result dict, what the tables and axes call it).
+METRICS = {
+    "eval": (("evaluation", "env_runners", TEAM_RETURN_KEY), "greedy team return",
+             "greedy evaluations"),
+    "train": (("env_runners", TEAM_RETURN_KEY), "training team return",
+              "training iterations"),
+}
 
 
-def read_trial(trial_dir: Path) -> Optional[Tuple[int, History]]:
-    """(seed, evaluation history) of one Tune trial directory, or None if it has none."""
+def _lookup(result: dict, path) -> Optional[float]:
+    for key in path:
+        if not isinstance(result, dict) or key not in result:
+            return None
+        result = result[key]
+    return result
+
+
+def read_trial(trial_dir: Path, metric: str = "eval") -> Optional[Tuple[int, History]]:
+    """(seed, history of ``metric``) of one Tune trial directory, or None if it has none.
+
+    ``metric``: "eval" (greedy evaluation team return) or "train" (the team return of
+    the training iterations' episodes, as the official MAPPO code logs it).
+    """
     result_file = trial_dir / "result.json"
     if not result_file.is_file():
         return None
@@ -34,7 +54,7 @@ def read_trial(trial_dir: Path) -> Optional[Tuple[int, History]]:
         if not line.strip():
             continue
         result = json.loads(line)
-        value = result.get("evaluation", {}).get("env_runners", {}).get(TEAM_RETURN_KEY)
+        value = _lookup(result, METRICS[metric][0])
         if value is None or (isinstance(value, float) and math.isnan(value)):
             continue
         steps.append(float(result["num_env_steps_sampled_lifetime"]))
@@ -42,14 +62,14 @@ def read_trial(trial_dir: Path) -> Optional[Tuple[int, History]]:
     return int(seed or 0), (steps, returns)
 
 
-def collect(root: Path) -> Dict[str, Dict[str, Dict[str, Dict[int, History]]]]:
+def collect(root: Path, metric: str = "eval") -> Dict[str, Dict[str, Dict[str, Dict[int, History]]]]:
     """{study: {task: {algo: {seed: history}}}} for every trial under ``root``."""
     out: Dict[str, Dict[str, Dict[str, Dict[int, History]]]] = {}
     for study_dir in sorted(p for p in root.iterdir() if p.is_dir()):
         for task_dir in sorted(p for p in study_dir.iterdir() if p.is_dir() and p.name in TASKS):
             for algo_dir in sorted(p for p in task_dir.iterdir() if p.is_dir() and p.name in ALGOS):
                 for trial_dir in sorted(p for p in algo_dir.iterdir() if p.is_dir()):
-                    trial = read_trial(trial_dir)
+                    trial = read_trial(trial_dir, metric)
                     if trial and trial[1][0]:
                         seed, history = trial
                         (out.setdefault(study_dir.name, {}).setdefault(task_dir.name, {})
@@ -89,8 +109,9 @@ def study_table(tasks: Dict[str, Dict[str, Dict[int, History]]]) -> Tuple[str, L
     return "\n".join(lines), rows
 
 
-def study_figure(tasks: Dict[str, Dict[str, Dict[int, History]]], path: Path, title: str) -> None:
-    """One panel per task: mean greedy team return with a 95% confidence band."""
+def study_figure(tasks: Dict[str, Dict[str, Dict[int, History]]], path: Path, title: str,
+                 ylabel: str = "greedy team return") -> None:
+    """One panel per task: mean team return with a 95% confidence band."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -108,7 +129,7 @@ def study_figure(tasks: Dict[str, Dict[str, Dict[int, History]]], path: Path, ti
         ax.set_title(task)
         ax.set_xlabel("env steps")
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
-        ax.set_ylabel("greedy team return")
+        ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(title)
@@ -117,20 +138,26 @@ def study_figure(tasks: Dict[str, Dict[str, Dict[int, History]]], path: Path, ti
     plt.close(fig)
 
 
-def write_report(root: Path, output: Optional[Path] = None) -> Path:
-    """Writes every study's table and figure and ``report.md``; returns its path."""
+def write_report(root: Path, output: Optional[Path] = None, metric: str = "eval") -> Path:
+    """Writes every study's table and figure and ``report.md``; returns its path.
+
+    ``metric``: "eval" or "train", see :func:`read_trial`.
+    """
+    if metric not in METRICS:
+        raise ValueError(f"Unknown report metric {metric!r}; choose one of {sorted(METRICS)}.")
+    _, label, source = METRICS[metric]
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"No results directory {root}: run `rllib reproduce` first.")
     output = Path(output or root)
     output.mkdir(parents=True, exist_ok=True)
-    data = collect(root)
+    data = collect(root, metric)
     if not data:
-        raise ValueError(f"No evaluation histories under {root} (expected "
-                         "<study>/<task>/<algo>/<trial>/result.json with evaluation results).")
+        raise ValueError(f"No {label} histories under {root} (expected "
+                         "<study>/<task>/<algo>/<trial>/result.json with such results).")
     parts = [f"# Results from `{root}`", "",
-             f"Mean ± std over seeds of each seed's last {LAST_K} greedy evaluations (team "
-             "return; see README 'Return conventions'). **Bold**: best mean; `*`: Welch's "
+             f"Mean ± std over seeds of each seed's last {LAST_K} {source} ({label}; see "
+             "README 'Return conventions'). **Bold**: best mean; `*`: Welch's "
              "t-test at 5% cannot tell it from the best. Curves: mean with a 95% t-interval "
              "across seeds.", ""]
     for study, tasks in data.items():
@@ -141,7 +168,7 @@ def write_report(root: Path, output: Optional[Path] = None) -> Path:
             writer.writeheader()
             writer.writerows(rows)
         figure = output / f"{study}_curves.png"
-        study_figure(tasks, figure, study)
+        study_figure(tasks, figure, study, ylabel=label)
         parts += [f"## {study}", "", table, "", f"![{study}]({figure.name})", ""]
     report = output / "report.md"
     report.write_text("\n".join(parts))

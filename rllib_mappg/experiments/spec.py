@@ -58,6 +58,9 @@ class Study:
         eval_interval: training iterations between greedy evaluations.
         eval_episodes: episodes per evaluation.
         train_batch_size: env steps per iteration (None: the tuned example's).
+        metric: what the report scores: "eval" (greedy evaluation team return) or
+            "train" (the training iterations' team return, the convention of the
+            official MAPPO code's logged "average episode rewards").
     """
 
     name: str
@@ -68,6 +71,7 @@ class Study:
     eval_interval: int
     eval_episodes: int
     train_batch_size: Optional[int] = None
+    metric: str = "eval"
 
 
 PROFILES: Dict[str, List[Study]] = {
@@ -86,6 +90,15 @@ PROFILES: Dict[str, List[Study]] = {
         Study("mpe", ["spread_3"], ["MAPPG", "MAPPO"], 3, 150_000, 5, 20, train_batch_size=1600),
         Study("ablation", ["walker2d_2x3"], ["MAPPG", "MAPPG-NV", "MAPPG-NMD", "MAPPG-NA"],
               2, 100_000, 2, 4),
+    ],
+    # Parity with the official MAPPO code at 1M env steps (its curve measured on this
+    # machine: README "Results"): Spread-3 with 3 seeds, Walker2d 2x3 with 2, scored
+    # on the training iterations' team return as the official code logs it.
+    "parity": [
+        Study("parity_mpe", ["spread_3"], ["MAPPO", "MAPPG"], 3, 1_000_000, 50, 32,
+              metric="train"),
+        Study("parity_mamujoco", ["walker2d_2x3"], ["MAPPO", "MAPPG"], 2, 1_000_000, 50, 5,
+              metric="train"),
     ],
     # Seconds: for tests and for checking an installation.
     "smoke": [
@@ -145,9 +158,12 @@ def trial_config(study: Study, task: str, algo: str) -> Dict[str, Any]:
     spec = TASKS[task]
     config = copy.deepcopy(_tuned_config(spec["family"]))
     config["env"] = spec["env"]
-    config["env_config"] = {**config.get("env_config", {}), **spec["env_config"]}
+    tuned_env_config = dict(config.get("env_config", {}))
     if spec["family"] == "mpe":
-        config["env_config"] = dict(spec["env_config"])
+        # The tuned file's scenario and N belong to Spread-3; its other keys (e.g.
+        # time_in_state) hold for every MPE task.
+        tuned_env_config.pop("N", None)
+    config["env_config"] = {**tuned_env_config, **spec["env_config"]}
     if "share_policy" in spec:
         config["share_policy"] = spec["share_policy"]
     config.update(ALGOS[algo])

@@ -14,6 +14,7 @@ from ray.rllib.core.rl_module.apis.value_function_api import ValueFunctionAPI
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
 
+from rllib_mappg.torch.layers import dense_stack, init_linear
 from rllib_mappg.torch.model_config import critic_model_config
 
 #: ModuleID of the critic inside the learner's MultiRLModule.
@@ -76,8 +77,10 @@ class CentralisedCriticTorchRLModule(TorchRLModule, ValueFunctionAPI):
 
     Observation space: the global-state ``Box``, or the agents' ``Dict`` space
     (its ``"state"`` entry is used). ``model_config`` keys:
-        critic_hidden (``[64, 64]``): MLP widths, ReLU.
+        critic_hidden (``[64, 64]``): MLP widths.
         feature_norm (True): LayerNorm on the raw state.
+        activation ("relu"), layer_norm (False), orthogonal_init (False): as for
+            the actor (``MAPPGActorTorchRLModule``); the value head gets gain 1.
         value_norm_beta (0.99999): ValueNorm EMA decay.
     """
 
@@ -87,13 +90,11 @@ class CentralisedCriticTorchRLModule(TorchRLModule, ValueFunctionAPI):
         space = self.observation_space
         if isinstance(space, gym.spaces.Dict):
             space = space["state"]
-        in_size = int(np.prod(space.shape))
-        layers: list[nn.Module] = [nn.LayerNorm(in_size)] if cfg["feature_norm"] else []
-        for size in cfg["critic_hidden"]:
-            layers += [nn.Linear(in_size, size), nn.ReLU()]
-            in_size = size
-        self._net = nn.Sequential(*layers)
-        self._v_head = nn.Linear(in_size, 1)
+        self._net, out_size = dense_stack(
+            int(np.prod(space.shape)), cfg["critic_hidden"], input_norm=cfg["feature_norm"],
+            activation=cfg["activation"], layer_norm=cfg["layer_norm"],
+            orthogonal=cfg["orthogonal_init"])
+        self._v_head = init_linear(nn.Linear(out_size, 1), 1.0, cfg["orthogonal_init"])
         self.value_norm = ValueNorm(beta=cfg["value_norm_beta"])
 
     def values_from_state(self, state: torch.Tensor) -> torch.Tensor:

@@ -93,6 +93,19 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
             torch.set_num_threads(int(threads))
         super().build()
 
+    @override(TorchLearner)
+    def configure_optimizers_for_module(self, module_id, config=None) -> None:
+        # RLlib's default builds Adam with torch's eps (1e-8); MAPPO uses 1e-5
+        # (config.adam_eps), which damps steps on parameters with tiny second moments.
+        config = config or self.config
+        params = self.get_parameters(self._module[module_id])
+        self.register_optimizer(
+            module_id=module_id,
+            optimizer=torch.optim.Adam(params, eps=float(config.adam_eps)),
+            params=params,
+            lr_or_lr_schedule=config.lr,
+        )
+
     def _to_tensor(self, array):
         return torch.as_tensor(array, device=self._device)
 

@@ -18,27 +18,11 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
 
+from rllib_mappg.torch.layers import dense_stack, init_gru, init_linear
 from rllib_mappg.torch.model_config import actor_model_config
 
 # Columns the aux phase adds to its own forward pass output.
 AUX_VALUES = "aux_values"
-
-
-def _mlp(in_size: int, sizes: list[int]) -> Tuple[nn.Sequential, int]:
-    layers: list[nn.Module] = []
-    for size in sizes:
-        layers += [nn.Linear(in_size, size), nn.ReLU()]
-        in_size = size
-    return nn.Sequential(*layers), in_size
-
-
-def _input_layer(in_size: int, out_size: int, feature_norm: bool) -> nn.Sequential:
-    # MAPPO's `use_feature_normalization`: a LayerNorm on the raw input keeps
-    # unnormalised MuJoCo observations (velocities of order 10) from saturating
-    # the first layer; the observation and the state branch get their own.
-    layers: list[nn.Module] = [nn.LayerNorm(in_size)] if feature_norm else []
-    layers += [nn.Linear(in_size, out_size), nn.ReLU()]
-    return nn.Sequential(*layers)
 
 
 class MAPPGActorTorchRLModule(TorchRLModule):
@@ -59,7 +43,16 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         hidden (``[64, 64]``): shared trunk MLP widths, ReLU (paper footnote 1).
         gru_hidden (64): GRU hidden size.
         max_seq_len (10): BPTT chunk length in steps (MAPPO's data_chunk_length).
-        feature_norm (True): LayerNorm on each raw input.
+        feature_norm (True): LayerNorm on each raw input (MAPPO's
+            use_feature_normalization): keeps unnormalised MuJoCo observations
+            (velocities of order 10) from saturating the first layer.
+        activation ("relu"): "relu" (paper footnote 1) or "tanh" (what the
+            official MPE scripts run: their ``--use_ReLU`` is a store_false flag).
+        layer_norm (False): LayerNorm after every hidden layer and on the GRU
+            output, as the official MAPPO networks.
+        orthogonal_init (False): orthogonal init of every layer and the GRU (gain
+            per activation, value heads 1), as the official code; False keeps
+            PyTorch's defaults. The policy head is orthogonal with gain 0.01 always.
         log_std_init (-0.5): initial log standard deviation for Box actions.
     """
 
@@ -78,11 +71,19 @@ class MAPPGActorTorchRLModule(TorchRLModule):
             )
         obs_dim = int(np.prod(self.observation_space["obs"].shape))
         state_dim = int(np.prod(self.observation_space["state"].shape))
-        self._obs_in = _input_layer(obs_dim, cfg["input_size"], cfg["feature_norm"])
-        self._state_in = _input_layer(state_dim, cfg["input_size"], cfg["feature_norm"])
-        self._trunk, trunk_out = _mlp(cfg["input_size"], cfg["hidden"])
+        layer_opts = dict(activation=cfg["activation"], layer_norm=cfg["layer_norm"],
+                          orthogonal=cfg["orthogonal_init"])
+        # The observation and the state branch get input layers of their own.
+        self._obs_in, _ = dense_stack(obs_dim, [cfg["input_size"]],
+                                      input_norm=cfg["feature_norm"], **layer_opts)
+        self._state_in, _ = dense_stack(state_dim, [cfg["input_size"]],
+                                        input_norm=cfg["feature_norm"], **layer_opts)
+        self._trunk, trunk_out = dense_stack(cfg["input_size"], cfg["hidden"], **layer_opts)
         self._gru_hidden = cfg["gru_hidden"]
-        self._gru = nn.GRU(trunk_out, self._gru_hidden, batch_first=True)
+        self._gru = init_gru(nn.GRU(trunk_out, self._gru_hidden, batch_first=True),
+                             cfg["orthogonal_init"])
+        # Normalises what the heads read, not the hidden state carried forward.
+        self._gru_out_norm = nn.LayerNorm(self._gru_hidden) if cfg["layer_norm"] else nn.Identity()
 
         if isinstance(self.action_space, gym.spaces.Discrete):
             self._pi_head = nn.Linear(self._gru_hidden, int(self.action_space.n))
@@ -101,14 +102,15 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         # MAPPO's orthogonal init with gain 0.01 does.
         nn.init.orthogonal_(self._pi_head.weight, gain=0.01)
         nn.init.zeros_(self._pi_head.bias)
-        self._aux_value_head = nn.Linear(self._gru_hidden, 1)
+        self._aux_value_head = init_linear(nn.Linear(self._gru_hidden, 1), 1.0,
+                                           cfg["orthogonal_init"])
 
     @override(TorchRLModule)
     def get_initial_state(self) -> Dict[str, np.ndarray]:
         return {"h": np.zeros((self._gru_hidden,), dtype=np.float32)}
 
     def _dist_inputs(self, features: torch.Tensor) -> torch.Tensor:
-        out = self._pi_head(features)
+        out = self._pi_head(self._gru_out_norm(features))
         if self._log_std is None:
             return out
         return torch.cat([out, self._log_std.expand_as(out)], dim=-1)
@@ -152,7 +154,8 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         aux_out, _ = self._gru(
             x_state.reshape(B * T, 1, -1), h_prev.reshape(1, B * T, H).contiguous()
         )
-        aux_values = self._aux_value_head(aux_out.reshape(B, T, H)).squeeze(-1)
+        aux_values = self._aux_value_head(
+            self._gru_out_norm(aux_out.reshape(B, T, H))).squeeze(-1)
         return {
             Columns.ACTION_DIST_INPUTS: self._dist_inputs(obs_out),
             AUX_VALUES: aux_values,

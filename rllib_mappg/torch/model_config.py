@@ -12,6 +12,9 @@ ACTOR_DEFAULTS: Dict[str, Any] = {
     "gru_hidden": 64,
     "max_seq_len": 10,
     "feature_norm": True,
+    "activation": "relu",
+    "layer_norm": False,
+    "orthogonal_init": False,
     "log_std_init": -0.5,
 }
 
@@ -19,6 +22,9 @@ ACTOR_DEFAULTS: Dict[str, Any] = {
 CRITIC_DEFAULTS: Dict[str, Any] = {
     "critic_hidden": [64, 64],
     "feature_norm": True,
+    "activation": "relu",
+    "layer_norm": False,
+    "orthogonal_init": False,
     "value_norm_beta": 0.99999,
 }
 
@@ -53,6 +59,12 @@ def check_model_config(model_config: Mapping[str, Any]) -> None:
     cfg = {**ACTOR_DEFAULTS, **CRITIC_DEFAULTS, **model_config}
     if int(cfg["max_seq_len"]) < 1:
         raise ValueError(f"model_config['max_seq_len'] must be >= 1, got {cfg['max_seq_len']}.")
+    if cfg["activation"] not in ("relu", "tanh"):
+        raise ValueError(
+            f"model_config['activation'] must be 'relu' or 'tanh', got {cfg['activation']!r}.")
+    for key in ("feature_norm", "layer_norm", "orthogonal_init"):
+        if not isinstance(cfg[key], bool):
+            raise ValueError(f"model_config[{key!r}] must be a bool, got {cfg[key]!r}.")
     for key in ("hidden", "critic_hidden"):
         if not all(int(s) > 0 for s in cfg[key]):
             raise ValueError(f"model_config[{key!r}] must be a list of positive widths.")

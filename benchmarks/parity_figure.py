@@ -1,0 +1,79 @@
+"""Spread-3 learning curves of this package's MAPPO and MAPPG beside the official MAPPO.
+
+Reads the training team return (``env_runners/team_episode_return_mean``, the
+convention of the official code's logged "average episode rewards") of every trial
+under ``<results>/<study>/spread_3/<algo>/`` written by ``rllib reproduce --profile
+parity`` and plots the mean over seeds (band: min to max) with the official MAPPO
+points measured on the same machine (README "Results"), then prints the table of
+means at those points.
+
+    python benchmarks/parity_figure.py results/parity --out results/parity/spread3_vs_official.png
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from rllib_mappg.experiments.report import collect
+from rllib_mappg.experiments.stats import align
+
+#: Official MAPPO (marlbenchmark/on-policy, train_mpe_spread.sh settings, unpatched),
+#: measured on a 2-core machine: env steps -> (seed 1, seed 2) logged team return.
+OFFICIAL = {
+    3_200: (-216.6, -215.4),
+    100_000: (-176.9, -176.2),
+    250_000: (-161.1, -158.0),
+    500_000: (-147.2, -146.0),
+    750_000: (-137.6, -139.6),
+    1_000_000: (-132.6, -130.6),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("results", type=Path)
+    parser.add_argument("--study", default="parity_mpe")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    cells = collect(args.results, metric="train")[args.study]["spread_3"]
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    print("| env steps | official MAPPO (2 seeds) | "
+          + " | ".join(f"{a} ({len(c)} seeds)" for a, c in cells.items()) + " |")
+    print("|---:|---:|" + "---:|" * len(cells))
+    table = {}
+    for algo, seeds in cells.items():
+        steps, curves = align([h for _, h in sorted(seeds.items())])
+        mean = curves.mean(axis=0)
+        ax.plot(steps, mean, label=f"{algo}, this package (n={curves.shape[0]})")
+        ax.fill_between(steps, curves.min(axis=0), curves.max(axis=0), alpha=0.2)
+        for point in OFFICIAL:
+            # Mean of the 9 iterations around the point, as in the parity issue.
+            i = int(np.argmin(np.abs(np.asarray(steps) - point)))
+            table.setdefault(point, {})[algo] = float(mean[max(0, i - 4): i + 5].mean())
+    xs = list(OFFICIAL)
+    ax.plot(xs, [np.mean(v) for v in OFFICIAL.values()], "ko", label="official MAPPO (mean of 2 seeds)")
+    for point in xs:
+        row = " | ".join(f"{table[point].get(a, float('nan')):.1f}" for a in cells)
+        print(f"| {point:,} | {np.mean(OFFICIAL[point]):.1f} | {row} |")
+    ax.set_xlabel("env steps")
+    ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+    ax.set_ylabel("training team return (Spread-3)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = args.out or args.results / "spread3_vs_official.png"
+    fig.savefig(out, dpi=110)
+    print(f"Figure: {out}")
+
+
+if __name__ == "__main__":
+    main()
