@@ -118,8 +118,13 @@ class MAPPGConfig(AlgorithmConfig):
         aux_interval (4): K_aux, run the aux phase every K_aux training iterations
             on all policy-phase data gathered since the previous aux phase.
         aux_epochs (4): m, passes over that data for the actors' aux loss.
-        aux_minibatch_size (None = same as the policy phase's minibatch, or the
-            whole train batch): aux minibatch size in timesteps.
+        aux_minibatch_size (None = the policy phase's minibatch): aux minibatch
+            size in timesteps of each module's batch, the unit of RLlib's
+            ``minibatch_size`` (per module: a shared MPE actor's batch holds
+            n_agents x env steps). None takes ``minibatch_size``, or, when that is
+            None too (one minibatch per policy-phase epoch), splits each aux epoch
+            into as many minibatches as iterations were buffered, so every aux step
+            sees as much data as a policy-phase step.
         aux_critic_epochs (2): extra critic epochs on the same data; 0 gives NV.
         aux_kl ("mirror_descent"): KL(pi_theta || pi_theta_k) weighted 1/t_k;
             "ppg": beta_clone * KL(pi_old || pi_theta) (NMD; with NV: NA).
@@ -275,14 +280,15 @@ class MAPPGConfig(AlgorithmConfig):
         return spec
 
     @property
-    def aux_phase_minibatch_size(self) -> int:
-        """Aux minibatch size in timesteps, with the documented default resolved."""
-        return int(
-            self.aux_minibatch_size
-            or self.minibatch_size
-            or self.train_batch_size_per_learner
-            or self.train_batch_size
-        )
+    def aux_phase_minibatch_size(self) -> Optional[int]:
+        """Aux minibatch size in timesteps per module, or None: one policy-phase batch.
+
+        Same unit as ``minibatch_size`` (RLlib: rows of each module's batch). None
+        means what the policy phase does with ``minibatch_size=None``: each buffered
+        iteration's batch is one minibatch.
+        """
+        size = self.aux_minibatch_size or self.minibatch_size
+        return int(size) if size else None
 
     def md_beta(self, env_steps: float) -> float:
         """The aux phase's KL weight after ``env_steps``: 1/t_k, or beta_clone for ppg."""

@@ -187,6 +187,8 @@ register_env("no_state_env", lambda cfg: _NoStateEnv(cfg))
         ({"md_t_start": 0.5, "md_t_end": 0.9}, "md_t_end .* must be <= md_t_start"),
         ({"md_t_end": 0.0}, "md_t_end must be > 0"),
         ({"md_anneal": "cosine"}, "md_anneal must be one of"),
+        ({"adam_eps": 0.0}, "adam_eps must be > 0"),
+        ({"bootstrap_time_limit": "yes"}, "bootstrap_time_limit must be a bool"),
     ],
 )
 def test_bad_aux_options_fail_before_any_worker_starts(training, match):
@@ -203,6 +205,45 @@ def test_config_key_typo_suggests_the_closest_key():
 def test_unknown_model_config_key_is_rejected():
     with pytest.raises(ValueError, match="gru_hiden"):
         tiny().rl_module(model_config={"gru_hiden": 8}).validate()
+
+
+@pytest.mark.parametrize("model_config,match", [
+    ({"activation": "gelu"}, "activation.*'relu' or 'tanh'"),
+    ({"layer_norm": 1}, "layer_norm.*must be a bool"),
+    ({"orthogonal_init": "true"}, "orthogonal_init.*must be a bool"),
+])
+def test_bad_network_options_are_rejected(model_config, match):
+    with pytest.raises(ValueError, match=match):
+        tiny().rl_module(model_config=model_config).validate()
+
+
+def test_adam_eps_reaches_every_optimizer():
+    algo = tiny(adam_eps=1e-5).build_algo()
+    try:
+        learner = algo.learner_group._learner
+        eps = {mid: [o.defaults["eps"] for _, o in learner.get_optimizers_for_module(mid)]
+               for mid in learner.module.keys()}
+    finally:
+        algo.stop()
+    assert eps == {"shared_policy": [1e-5], CRITIC_MODULE_ID: [1e-5]}
+
+
+@pytest.mark.parametrize("aux_minibatch_size,expected", [(None, 3), (150, 6), (10_000, 1)])
+def test_aux_minibatches_are_sized_like_the_policy_phase(aux_minibatch_size, expected):
+    # 3 buffered iterations of 100 env steps x 3 agents = 900 steps of the shared actor.
+    algo = tiny(aux_interval=3, aux_minibatch_size=aux_minibatch_size, aux_critic_epochs=0,
+                minibatch_size=None).build_algo()
+    steps = []
+    learner = algo.learner_group._learner
+    original = learner._gradient_step
+    learner._gradient_step = lambda losses: (steps.append(1), original(losses))
+    try:
+        for _ in range(3):
+            algo.train()
+    finally:
+        algo.stop()
+    # One aux epoch (tiny's aux_epochs=1); the policy phase bypasses _gradient_step.
+    assert len(steps) == expected
 
 
 def test_env_without_global_state_is_rejected():

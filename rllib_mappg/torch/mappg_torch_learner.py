@@ -207,15 +207,27 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
             for optim, lr in saved:
                 self._set_optimizer_lr(optim, lr)
 
-    def _minibatch_splits(self, data: Dict[str, Dict[str, Any]]) -> Dict[str, tuple]:
-        """The same number of random sequence minibatches for every module."""
+    def _minibatch_splits(self, data: Dict[str, Dict[str, Any]], num_chunks: int
+                          ) -> Tuple[Dict[str, tuple], int]:
+        """The same number of random sequence minibatches for every module.
+
+        Sized like the policy phase's: ``aux_phase_minibatch_size`` timesteps of each
+        module (the widest module decides the count, as RLlib's minibatch
+        iterator does), or one buffered iteration per minibatch.
+        """
         rows = {mid: d[Columns.LOSS_MASK].shape[0] for mid, d in data.items()}
-        steps = sum(n * d[Columns.LOSS_MASK].shape[1] for (mid, n), d in zip(rows.items(), data.values()))
-        num = max(1, math.ceil(steps / self.config.aux_phase_minibatch_size))
+        size = self.config.aux_phase_minibatch_size
+        if size is None:
+            num = max(1, num_chunks)
+        else:
+            # Real steps (padding and bootstrap rows excluded).
+            steps = max(int(d[Columns.LOSS_MASK].sum()) for d in data.values())
+            num = max(1, math.ceil(steps / size))
         return {mid: torch.randperm(n).tensor_split(num) for mid, n in rows.items()}, num
 
     def run_aux_phase(self, *, kl_coeff: float) -> Dict[str, Dict[str, float]]:
         cfg = self.config
+        num_chunks = max((len(c) for c in self._aux_buffer.values()), default=0)
         data = {
             mid: tree.map_structure(lambda *xs: torch.cat(xs, dim=0), *chunks)
             for mid, chunks in self._aux_buffer.items()
@@ -244,7 +256,7 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
 
         with self._aux_learning_rate(list(data)):
             for _ in range(int(cfg.aux_epochs)):
-                splits, num = self._minibatch_splits(data)
+                splits, num = self._minibatch_splits(data, num_chunks)
                 for j in range(num):
                     losses = {}
                     for mid, d in data.items():
@@ -264,7 +276,7 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
                         self._gradient_step(losses)
 
         for _ in range(int(cfg.aux_critic_epochs)):
-            splits, num = self._minibatch_splits(data)
+            splits, num = self._minibatch_splits(data, num_chunks)
             for j in range(num):
                 err_sum = torch.zeros(())
                 count = torch.zeros(())
