@@ -1,10 +1,14 @@
-# MAPPG on Multi-Agent MuJoCo Walker2d 2x3, one actor per agent (paper V.C: no parameter
-# sharing in MAMuJoCo), 10M env steps (paper V.C; HARL tuned_configs mamujoco).
-# Policy-phase values: PKU-MARL/HARL tuned_configs for MAPPO on Walker2d 2x3 (lr 1e-3,
-# ppo_epoch 5, 2 minibatches, clip 0.05, ValueNorm, Huber delta 10, max_grad_norm 10,
-# episode limit 1000; gamma 0.99, gae_lambda 0.95); 20 rollout threads x 200 steps there,
-# 4000 env steps per update here. Entropy 0.01 is MAPPO's default. HARL's actor is an
-# MLP [128,128,128] without RNN; we keep the paper's MLP 2x64 + GRU (footnote 1).
+# MAPPG on Multi-Agent MuJoCo Walker2d 2x3, one actor per agent (paper V.C: no
+# parameter sharing in MAMuJoCo), 10M env steps (paper V.C).
+# Policy-phase values: PKU-MARL/HARL tuned_configs/mamujoco/Walker2d-v2-2x3/mappo/config.json
+# (lr and critic_lr 1e-3 with linear decay to 0 over the 10M budget, ppo_epoch 5,
+# 2 minibatches, clip 0.05 for the ratio and the value clip, entropy_coef 0, ValueNorm,
+# Huber delta 10, max_grad_norm 10, opti_eps 1e-5, orthogonal init, initial action std
+# sigmoid(1) * 0.5 = 0.37 (log_std_init -1.0), agent_obsk 0, episode limit 1000 with
+# proper time limits (bootstrap), gamma 0.99, gae_lambda 0.95); 20 rollout threads x
+# 200 steps there, 4000 env steps per update here. The paper leaves these open.
+# Kept from the paper instead of HARL: one actor per agent (V.C; HARL shares), and the
+# actor MLP 2x64 + GRU (footnote 1; HARL: MLP [128,128,128], no RNN).
 # Aux phase: as mappg_spread.yaml, t_k annealed over the 10M budget.
 mappg-walker2d-2x3:
   run: MAPPG
@@ -15,15 +19,17 @@ mappg-walker2d-2x3:
     env_config:
       scenario: Walker2d
       agent_conf: 2x3
-      agent_obsk: 1
+      agent_obsk: 0
       max_episode_steps: 1000
     share_policy: false
-    lr: 0.001
+    # [env steps, lr] pairs: linear decay (HARL's use_linear_lr_decay).
+    lr: [[0, 0.001], [10000000, 0.0]]
+    adam_eps: 1.0e-5
     gamma: 0.99
     lambda: 0.95
     clip_param: 0.05
-    vf_clip_param: 0.2
-    entropy_coeff: 0.01
+    vf_clip_param: 0.05
+    entropy_coeff: 0.0
     grad_clip: 10.0
     use_huber: true
     huber_delta: 10.0
@@ -34,7 +40,8 @@ mappg-walker2d-2x3:
       hidden: [64, 64]
       gru_hidden: 64
       max_seq_len: 10
-      log_std_init: -0.5
+      log_std_init: -1.0
+      orthogonal_init: true
     use_aux_phase: true
     aux_interval: 4
     aux_epochs: 4
