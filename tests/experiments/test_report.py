@@ -47,11 +47,43 @@ def test_report_from_synthetic_histories(tmp_path):
     assert "mpe_curves.png" in report.read_text()
 
 
+def test_train_metric_scores_the_training_iterations(tmp_path):
+    trial = tmp_path / "parity_mpe" / "spread_3" / "MAPPO" / "MAPPG_trial_0"
+    trial.mkdir(parents=True)
+    lines = []
+    for i in range(12):
+        result = {"num_env_steps_sampled_lifetime": (i + 1) * 3200,
+                  "env_runners": {"team_episode_return_mean": -200.0 + i}}
+        if i % 4 == 3:
+            result["evaluation"] = {"env_runners": {"team_episode_return_mean": 0.0}}
+        lines.append(json.dumps(result))
+    (trial / "result.json").write_text("\n".join(lines) + "\n")
+    steps, returns = collect(tmp_path, metric="train")["parity_mpe"]["spread_3"]["MAPPO"][0]
+    assert len(returns) == 12 and returns[-1] == -189.0
+    assert collect(tmp_path)["parity_mpe"]["spread_3"]["MAPPO"][0][1] == [0.0, 0.0, 0.0]
+    write_report(tmp_path, tmp_path / "out", metric="train")
+    # Mean of the last 10 training iterations: -198 ... -189.
+    assert "**-193.5 ± 0.0** (n=1)" in (tmp_path / "out" / "parity_mpe_table.md").read_text()
+    with pytest.raises(ValueError, match="Unknown report metric"):
+        write_report(tmp_path, metric="greedy")
+
+
+def test_parity_profile_keeps_the_tuned_mpe_env_options():
+    mpe, walker = select("parity")
+    assert mpe.metric == walker.metric == "train" and mpe.timesteps == 1_000_000
+    cfg = trial_config(mpe, "spread_3", "MAPPO")
+    assert cfg["env_config"]["time_in_state"] is True and cfg["env_config"]["N"] == 3
+    (six,) = select("paper", tasks=["spread_6"], algos=["MAPPO"])
+    assert trial_config(six, "spread_6", "MAPPO")["env_config"]["N"] == 6
+
+
 def test_report_command_errors(tmp_path, capsys):
     assert main(["report", str(tmp_path / "missing")]) == 2
     assert "rllib reproduce" in capsys.readouterr().err
     assert main(["report", str(tmp_path)]) == 2
-    assert "No evaluation histories" in capsys.readouterr().err
+    assert "No greedy team return histories" in capsys.readouterr().err
+    assert main(["report", str(tmp_path), "--metric", "train"]) == 2
+    assert "No training team return histories" in capsys.readouterr().err
 
 
 def test_profiles_and_choices_are_validated(capsys):
