@@ -39,6 +39,7 @@ from rllib_mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS, chec
 logger = logging.getLogger(__name__)
 
 AUX_KL_MODES = ("mirror_descent", "ppg")
+AUX_OPTIMIZER_MODES = ("separate", "shared")
 SHARED_POLICY_ID = "shared_policy"
 #: Top-level key of MAPPG's own per-iteration figures in the result dict.
 MAPPG_RESULTS = "mappg"
@@ -133,6 +134,11 @@ class MAPPGConfig(AlgorithmConfig):
         md_anneal_timesteps (10_000_000): ... over this many sampled env steps,
         md_anneal ("linear"): or "exponential" or "constant".
         aux_lr (None = lr): Adam step size used in the aux phase.
+        aux_optimizer ("shared"): "shared": the policy phase's Adam takes the
+            actors' aux steps too; "separate": they use an Adam of their own (PPG's
+            arrangement), so the policy phase's Adam moments see policy gradients
+            only. The critic's extra epochs always use its own optimizer (the
+            objective is the same as in the policy phase).
     """
 
     def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
@@ -182,6 +188,7 @@ class MAPPGConfig(AlgorithmConfig):
         self.md_anneal_timesteps = 10_000_000
         self.md_anneal = "linear"
         self.aux_lr = None
+        self.aux_optimizer = "shared"
 
     @override(AlgorithmConfig)
     def training(
@@ -210,6 +217,7 @@ class MAPPGConfig(AlgorithmConfig):
         md_anneal_timesteps: int = NotProvided,
         md_anneal: str = NotProvided,
         aux_lr: Optional[float] = NotProvided,
+        aux_optimizer: str = NotProvided,
         use_lean_env_runner: bool = NotProvided,
         torch_threads_per_learner: Optional[int] = NotProvided,
         **kwargs,
@@ -364,6 +372,8 @@ class MAPPGConfig(AlgorithmConfig):
                 bad(f"{key} must be >= 0, got {getattr(self, key)}.")
         if self.aux_kl not in AUX_KL_MODES:
             bad(f"aux_kl must be one of {AUX_KL_MODES}, got {self.aux_kl!r}.")
+        if self.aux_optimizer not in AUX_OPTIMIZER_MODES:
+            bad(f"aux_optimizer must be one of {AUX_OPTIMIZER_MODES}, got {self.aux_optimizer!r}.")
         if self.md_anneal not in MD_ANNEAL_MODES:
             bad(f"md_anneal must be one of {MD_ANNEAL_MODES}, got {self.md_anneal!r}.")
         if not self.md_t_end > 0:

@@ -188,6 +188,7 @@ register_env("no_state_env", lambda cfg: _NoStateEnv(cfg))
         ({"md_t_end": 0.0}, "md_t_end must be > 0"),
         ({"md_anneal": "cosine"}, "md_anneal must be one of"),
         ({"adam_eps": 0.0}, "adam_eps must be > 0"),
+        ({"aux_optimizer": "own"}, "aux_optimizer must be one of"),
         ({"bootstrap_time_limit": "yes"}, "bootstrap_time_limit must be a bool"),
     ],
 )
@@ -361,3 +362,48 @@ def test_restore_in_a_fresh_process_gives_identical_actor_and_schedule(tmp_path)
     np.testing.assert_allclose(np.array(got["out"]), expected, rtol=0, atol=1e-6)
     assert got["iteration"] == 2 and got["type"] == "MAPPG"
     assert got["md_beta"] == pytest.approx(expected_beta)
+
+
+def _adam_state(optim):
+    return {k: v.clone() for k, v in optim.state_dict()["state"][0].items()}
+
+
+@pytest.mark.parametrize("aux_optimizer", ["separate", "shared"])
+def test_aux_optimizer_keeps_or_shares_the_policy_phase_adam(aux_optimizer):
+    algo = tiny(aux_optimizer=aux_optimizer, aux_interval=2).build_algo()
+    try:
+        algo.train()
+        learner = algo.learner_group._learner
+        policy_optim = learner.get_optimizers_for_module("shared_policy")[0][1]
+        before_policy_phase = _adam_state(policy_optim)
+        algo.train()  # policy phase, then the aux phase
+        after = _adam_state(policy_optim)
+        # Replay the second policy phase alone: its Adam step count is one more.
+        state = learner.get_state()
+    finally:
+        algo.stop()
+    steps = after["step"] - before_policy_phase["step"]
+    if aux_optimizer == "separate":
+        assert steps == 1  # tiny: one policy-phase epoch of one minibatch
+        assert "mappg_aux_optimizers" in state
+        assert state["mappg_aux_optimizers"]["shared_policy"]["state"][0]["step"] > 0
+    else:
+        assert steps > 1  # the aux steps went through the same Adam
+        assert "mappg_aux_optimizers" not in state
+
+
+def test_aux_optimizer_state_survives_a_checkpoint(tmp_path):
+    algo = tiny(aux_optimizer="separate", aux_interval=1).build_algo()
+    try:
+        algo.train()
+        saved = algo.learner_group._learner._aux_optimizers["shared_policy"].state_dict()
+        path = algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+    restored = Algorithm.from_checkpoint(path)
+    try:
+        again = restored.learner_group._learner._aux_optimizers["shared_policy"].state_dict()
+    finally:
+        restored.stop()
+    for key in ("exp_avg", "exp_avg_sq", "step"):
+        assert torch.equal(torch.as_tensor(saved["state"][3][key]), torch.as_tensor(again["state"][3][key]))

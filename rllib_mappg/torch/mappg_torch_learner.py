@@ -6,6 +6,7 @@ import contextlib
 import math
 from typing import Any, Dict, Iterator, Optional, Tuple
 
+import numpy as np
 import torch
 import tree
 
@@ -14,6 +15,7 @@ from ray.rllib.core.learner.torch.torch_learner import TorchLearner
 from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import ALL_MODULES
+from ray.rllib.utils.torch_utils import clip_gradients
 from ray.rllib.utils.typing import ModuleID
 
 from rllib_mappg.mappg_learner import MAPPGLearner
@@ -73,6 +75,10 @@ def aux_policy_loss(
     return value_loss + kl_coeff * kl, value_loss, kl
 
 
+#: Learner state key of the aux phase's own Adam states (``aux_optimizer="separate"``).
+AUX_OPTIMIZER_COMPONENT = "mappg_aux_optimizers"
+
+
 def _take(batch: Dict[str, Any], idx: torch.Tensor) -> Dict[str, Any]:
     return tree.map_structure(lambda x: x[idx], batch)
 
@@ -108,6 +114,72 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
 
     def _to_tensor(self, array):
         return torch.as_tensor(array, device=self._device)
+
+    def _aux_optimizer(self, module_id) -> torch.optim.Optimizer:
+        """The aux phase's own Adam for one actor (``aux_optimizer="separate"``).
+
+        PPG keeps one optimizer per phase: sharing the policy phase's Adam would
+        carry the aux loss's momentum into the next policy steps and mix the aux
+        gradients' scale into the second moments the policy steps are divided by.
+        """
+        if not hasattr(self, "_aux_optimizers"):
+            self._aux_optimizers: Dict[str, torch.optim.Optimizer] = {}
+        if module_id not in self._aux_optimizers:
+            params = list(self.get_parameters(self._module[module_id]))
+            self._aux_optimizers[module_id] = torch.optim.Adam(
+                params, lr=float(self.config.aux_lr or 1e-3), eps=float(self.config.adam_eps))
+        return self._aux_optimizers[module_id]
+
+    def _aux_actor_step(self, losses: Dict[str, torch.Tensor]) -> None:
+        """One aux-phase gradient step of the actors in ``losses``."""
+        if self.config.aux_optimizer == "shared":
+            self._gradient_step(losses)
+            return
+        optims = {mid: self._aux_optimizer(mid) for mid in losses}
+        for optim in optims.values():
+            optim.zero_grad(set_to_none=True)
+        sum(losses.values()).backward()
+        for mid, optim in optims.items():
+            params = [p for group in optim.param_groups for p in group["params"]]
+            if self.config.grad_clip is not None:
+                clip_gradients({i: p.grad for i, p in enumerate(params) if p.grad is not None},
+                               grad_clip=self.config.grad_clip,
+                               grad_clip_by=self.config.grad_clip_by)
+            optim.step()
+            # The policy phase's compute_gradients() zeroes only its own optimizers.
+            optim.zero_grad(set_to_none=True)
+
+    def _set_aux_optimizer_lr(self, module_ids) -> None:
+        # aux_lr, or the actor's current policy-phase step size (it may follow a
+        # schedule).
+        for mid in module_ids:
+            lr = self.config.aux_lr
+            if lr is None:
+                lr = self._get_optimizer_lr(self.get_optimizers_for_module(mid)[0][1])
+            for group in self._aux_optimizer(mid).param_groups:
+                group["lr"] = float(lr)
+
+    @override(TorchLearner)
+    def get_state(self, components=None, *, not_components=None, **kwargs):
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        optims = getattr(self, "_aux_optimizers", {})
+        if optims and self._check_component(AUX_OPTIMIZER_COMPONENT, components, not_components):
+            state[AUX_OPTIMIZER_COMPONENT] = {
+                mid: tree.map_structure(
+                    lambda x: x.detach().cpu().numpy() if torch.is_tensor(x) else x,
+                    optim.state_dict())
+                for mid, optim in optims.items()
+            }
+        return state
+
+    @override(TorchLearner)
+    def set_state(self, state) -> None:
+        super().set_state(state)
+        for mid, optim_state in state.get(AUX_OPTIMIZER_COMPONENT, {}).items():
+            if mid in self.module:
+                self._aux_optimizer(mid).load_state_dict(tree.map_structure(
+                    lambda x: torch.as_tensor(x) if isinstance(x, np.ndarray) else x,
+                    optim_state))
 
     def _check_finite(self, value: torch.Tensor, what: str, module_id: ModuleID) -> None:
         if not torch.isfinite(value):
@@ -254,7 +326,10 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
             sums[(mid, key)] = sums.get((mid, key), 0.0) + float(value.detach())
             counts[(mid, key)] = counts.get((mid, key), 0) + 1
 
-        with self._aux_learning_rate(list(data)):
+        separate = cfg.aux_optimizer == "separate"
+        if separate:
+            self._set_aux_optimizer_lr([mid for mid in data if mid != CRITIC_MODULE_ID])
+        with self._aux_learning_rate([] if separate else list(data)):
             for _ in range(int(cfg.aux_epochs)):
                 splits, num = self._minibatch_splits(data, num_chunks)
                 for j in range(num):
@@ -273,7 +348,7 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
                         record(mid, "aux_kl", kl)
                         record(mid, "aux_loss", loss)
                     if losses:
-                        self._gradient_step(losses)
+                        self._aux_actor_step(losses)
 
         for _ in range(int(cfg.aux_critic_epochs)):
             splits, num = self._minibatch_splits(data, num_chunks)
