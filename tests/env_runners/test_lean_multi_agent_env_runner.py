@@ -332,7 +332,7 @@ def test_config_switches_runner_and_training_matches_stock():
     for lean in (True, False):
         config = tiny(use_lean_env_runner=lean)
         config.validate()
-        assert config.env_runner_cls is (LeanMultiAgentEnvRunner if lean else MultiAgentEnvRunner)
+        assert config.env_runner_cls is (LeanMultiAgentEnvRunner if lean else SeededMultiAgentEnvRunner)
         algo = config.build_algo()
         try:
             assert type(algo.env_runner) is config.env_runner_cls
