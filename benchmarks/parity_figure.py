@@ -61,7 +61,7 @@ def main() -> None:
             table.setdefault(point, {})[algo] = float(mean[max(0, i - 4): i + 5].mean())
     xs = list(OFFICIAL)
     ax.plot(xs, [np.mean(v) for v in OFFICIAL.values()], "ko", label="official MAPPO (mean of 2 seeds)")
-    for point in xs:
+    for point in xs[1:]:  # the first official point is a single update: plotted only
         row = " | ".join(f"{table[point].get(a, float('nan')):.1f}" for a in cells)
         print(f"| {point:,} | {np.mean(OFFICIAL[point]):.1f} | {row} |")
     ax.set_xlabel("env steps")

@@ -49,16 +49,20 @@ def read_trial(trial_dir: Path, metric: str = "eval") -> Optional[Tuple[int, His
         return None
     params_file = trial_dir / "params.json"
     seed = json.loads(params_file.read_text()).get("seed", 0) if params_file.is_file() else 0
-    steps, returns = [], []
-    for line in result_file.read_text().splitlines():
+    # A trial restored from a checkpoint may log an iteration twice (the one it
+    # reached before the interruption and its rerun): the later record wins.
+    by_iteration: Dict[int, Tuple[float, float]] = {}
+    for n, line in enumerate(result_file.read_text().splitlines()):
         if not line.strip():
             continue
         result = json.loads(line)
         value = _lookup(result, METRICS[metric][0])
         if value is None or (isinstance(value, float) and math.isnan(value)):
             continue
-        steps.append(float(result["num_env_steps_sampled_lifetime"]))
-        returns.append(float(value))
+        iteration = int(result.get("training_iteration", n + 1))
+        by_iteration[iteration] = (float(result["num_env_steps_sampled_lifetime"]), float(value))
+    steps = [by_iteration[i][0] for i in sorted(by_iteration)]
+    returns = [by_iteration[i][1] for i in sorted(by_iteration)]
     return int(seed or 0), (steps, returns)
 
 

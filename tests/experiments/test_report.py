@@ -52,14 +52,20 @@ def test_train_metric_scores_the_training_iterations(tmp_path):
     trial.mkdir(parents=True)
     lines = []
     for i in range(12):
-        result = {"num_env_steps_sampled_lifetime": (i + 1) * 3200,
+        result = {"num_env_steps_sampled_lifetime": (i + 1) * 3200, "training_iteration": i + 1,
                   "env_runners": {"team_episode_return_mean": -200.0 + i}}
         if i % 4 == 3:
             result["evaluation"] = {"env_runners": {"team_episode_return_mean": 0.0}}
         lines.append(json.dumps(result))
     (trial / "result.json").write_text("\n".join(lines) + "\n")
+    # A restored trial logs its checkpointed iteration again: the later record counts.
+    rerun = json.loads(lines[5])
+    rerun["env_runners"]["team_episode_return_mean"] = -300.0
+    (trial / "result.json").write_text("\n".join(lines + [json.dumps(rerun)]) + "\n")
     steps, returns = collect(tmp_path, metric="train")["parity_mpe"]["spread_3"]["MAPPO"][0]
-    assert len(returns) == 12 and returns[-1] == -189.0
+    assert len(returns) == 12 and returns[-1] == -189.0 and returns[5] == -300.0
+    assert steps == sorted(steps)
+    (trial / "result.json").write_text("\n".join(lines) + "\n")
     assert collect(tmp_path)["parity_mpe"]["spread_3"]["MAPPO"][0][1] == [0.0, 0.0, 0.0]
     write_report(tmp_path, tmp_path / "out", metric="train")
     # Mean of the last 10 training iterations: -198 ... -189.
