@@ -36,7 +36,6 @@ class SubEnvSeeder:
     """
 
     def __init__(self, seed: Optional[int], worker_index: int, in_evaluation: bool) -> None:
-        self.seeded = seed is not None
         self._root = np.random.SeedSequence(
             entropy=None if seed is None else int(seed),
             spawn_key=(int(bool(in_evaluation)), int(worker_index or 0)),
