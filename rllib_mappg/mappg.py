@@ -361,7 +361,7 @@ class MAPPGConfig(AlgorithmConfig):
         def bad(msg: str) -> None:
             raise ValueError(f"Invalid MAPPG config: {msg}")
 
-        if not isinstance(self.bootstrap_time_limit, (bool,)):
+        if not isinstance(self.bootstrap_time_limit, bool):
             bad(f"bootstrap_time_limit must be a bool, got {self.bootstrap_time_limit!r}.")
         if not float(self.adam_eps) > 0:
             bad(f"adam_eps must be > 0, got {self.adam_eps}.")

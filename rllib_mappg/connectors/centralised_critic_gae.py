@@ -78,7 +78,7 @@ class CentralisedCriticGAE(ConnectorV2):
         )
         # AddOneTsToEpisodesAndTruncate marks every single-agent chunk truncated, so
         # whether the *env* truncated it is read off its multi-agent episode.
-        env_truncated_ids = {
+        env_truncated_ids = set() if self.bootstrap_time_limit else {
             e.id_ for e in episodes if getattr(e, "is_truncated", False)
         }
         for module_id, module_batch in batch.items():

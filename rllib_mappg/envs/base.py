@@ -144,10 +144,10 @@ class GlobalStateMultiAgentEnv(MultiAgentEnv):
             a: int(np.prod(par_env.observation_space(a).shape)) for a in self.possible_agents
         }
         #: Size of the global state.
-        #: Size of the wrapped env's state (without the time feature).
-        self.raw_state_dim: int = int(state_dim) if state_dim is not None else self._infer_state_dim()
-        #: Size of the global state this env emits.
-        self.state_dim: int = self.raw_state_dim + int(self.time_in_state)
+        #: Size of the global state this env emits (the time feature included).
+        self.state_dim: int = (
+            int(state_dim) if state_dim is not None else self._infer_state_dim()
+        ) + int(self.time_in_state)
 
         max_dim = max(self.local_obs_dims.values())
         # Constant tail appended to each agent's obs ([zeros | one-hot]). Precomputed

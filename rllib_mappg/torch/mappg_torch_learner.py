@@ -98,6 +98,8 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
         if threads and torch.get_num_threads() != int(threads):
             torch.set_num_threads(int(threads))
         super().build()
+        # The aux phase's own Adam per actor (aux_optimizer="separate"), made on first use.
+        self._aux_optimizers: Dict[str, torch.optim.Optimizer] = {}
 
     @override(TorchLearner)
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
@@ -122,12 +124,11 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
         carry the aux loss's momentum into the next policy steps and mix the aux
         gradients' scale into the second moments the policy steps are divided by.
         """
-        if not hasattr(self, "_aux_optimizers"):
-            self._aux_optimizers: Dict[str, torch.optim.Optimizer] = {}
         if module_id not in self._aux_optimizers:
+            # Its step size is set at the start of every phase (_set_aux_optimizer_lr).
             params = list(self.get_parameters(self._module[module_id]))
             self._aux_optimizers[module_id] = torch.optim.Adam(
-                params, lr=float(self.config.aux_lr or 1e-3), eps=float(self.config.adam_eps))
+                params, eps=float(self.config.adam_eps))
         return self._aux_optimizers[module_id]
 
     def _aux_actor_step(self, losses: Dict[str, torch.Tensor]) -> None:
@@ -162,7 +163,7 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
     @override(TorchLearner)
     def get_state(self, components=None, *, not_components=None, **kwargs):
         state = super().get_state(components, not_components=not_components, **kwargs)
-        optims = getattr(self, "_aux_optimizers", {})
+        optims = self._aux_optimizers
         if optims and self._check_component(AUX_OPTIMIZER_COMPONENT, components, not_components):
             state[AUX_OPTIMIZER_COMPONENT] = {
                 mid: tree.map_structure(
@@ -328,7 +329,7 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
 
         separate = cfg.aux_optimizer == "separate"
         if separate:
-            self._set_aux_optimizer_lr([mid for mid in data if mid != CRITIC_MODULE_ID])
+            self._set_aux_optimizer_lr(list(data))
         with self._aux_learning_rate([] if separate else list(data)):
             for _ in range(int(cfg.aux_epochs)):
                 splits, num = self._minibatch_splits(data, num_chunks)
