@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Dict, List
+import math
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -19,7 +20,10 @@ from ray.rllib.utils.postprocessing.zero_padding import (
 )
 from ray.rllib.utils.typing import EpisodeType
 
-from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+from rllib_mappg.torch.centralised_critic_torch_rl_module import (
+    CRITIC_MODULE_ID,
+    CRITIC_STATE_IN,
+)
 
 
 def _valid_rows(module_batch: Dict[str, Any], episode_lens: List[int], unpad) -> np.ndarray:
@@ -50,7 +54,13 @@ class CentralisedCriticGAE(ConnectorV2):
       values and is noise;
     - ``value_targets``: the returns R_hat (returns scale, not normalised), the
       targets of both the critic and the aux value head;
-    - ``vf_preds``: the critic's normalised predictions, for value clipping.
+    - ``vf_preds``: the critic's normalised predictions, for value clipping;
+    - ``critic_state_in`` (recurrent critic only, ``critic_gru_hidden`` > 0): the
+      critic's GRU state at the start of every training sequence. The GRU runs
+      through each episode chunk from zeros at the episode start; a chunk that
+      continues an episode from the previous call starts from the state this
+      connector kept at that chunk's end (zeros after a restore, or where another
+      learner saw the previous chunk).
 
     Args:
         gamma: discount factor.
@@ -68,10 +78,61 @@ class CentralisedCriticGAE(ConnectorV2):
         self.gamma = gamma
         self.lambda_ = lambda_
         self.bootstrap_time_limit = bootstrap_time_limit
+        # Recurrent critic: GRU state entering each unfinished episode's next chunk,
+        # keyed by (multi-agent episode id, agent id); only the last call's kept.
+        self._critic_h: Dict[Tuple[Any, Any], torch.Tensor] = {}
+        self._next_critic_h: Dict[Tuple[Any, Any], torch.Tensor] = {}
+
+    def _recurrent_values(self, critic, state: torch.Tensor, episodes, episode_lens,
+                          ids_suffixed: bool) -> Tuple[torch.Tensor, torch.Tensor]:
+        """Normalised values [B, T] and GRU states at sequence starts [B, H].
+
+        ``state`` holds each episode's rows split into consecutive zero-padded
+        sequences of length T (RLlib's layout for stateful modules); the GRU state
+        flows from one sequence of an episode into the next. All episodes' k-th
+        sequences run as one batch.
+        """
+        T = state.shape[1]
+        n_seqs = [math.ceil(n / T) for n in episode_lens]
+        if sum(n_seqs) != state.shape[0]:
+            raise ValueError(
+                f"CentralisedCriticGAE: {state.shape[0]} sequences in the batch, but the "
+                f"episodes make {sum(n_seqs)} of length {T}. The recurrent critic needs "
+                "the actor's max_seq_len layout (run this connector last).")
+        starts = np.cumsum([0] + n_seqs[:-1])
+        zeros = torch.zeros(critic.gru_hidden, device=state.device)
+        # AddOneTsToEpisodesAndTruncate appends "_<position in this batch>" to every
+        # multi-agent episode's id, so the id an episode keeps across calls is the
+        # part before that suffix.
+        keys = [((e.multi_agent_episode_id or "").rsplit("_", 1)[0] if ids_suffixed
+                 else e.multi_agent_episode_id, e.agent_id) for e in episodes]
+        h = torch.stack([
+            self._critic_h.get(key, zeros) if e.t_started > 0 else zeros
+            for key, e in zip(keys, episodes)
+        ])
+        values = torch.zeros(state.shape[:2], device=state.device)
+        h_in = torch.zeros((state.shape[0], critic.gru_hidden), device=state.device)
+        outs = torch.zeros((*state.shape[:2], critic.gru_hidden), device=state.device)
+        n_arr = np.asarray(n_seqs)
+        for k in range(max(n_seqs, default=0)):
+            eps = np.flatnonzero(n_arr > k)
+            rows = torch.as_tensor(starts[eps] + k)
+            eps_t = torch.as_tensor(eps)
+            v, out = critic.sequence_values(state[rows], h[eps_t])
+            values[rows], h_in[rows], outs[rows] = v, h[eps_t], out
+            h[eps_t] = out[:, -1]
+        # The state entering each chunk's bootstrap row is the one its next chunk
+        # (same episode, next call) starts from.
+        for i, key in enumerate(keys):
+            last = episode_lens[i] - 1
+            seq, offset = starts[i] + last // T, last % T
+            self._next_critic_h[key] = h_in[seq] if offset == 0 else outs[seq, offset - 1]
+        return values, h_in
 
     @override(ConnectorV2)
     def __call__(self, *, rl_module: MultiRLModule, episodes: List[EpisodeType],
-                 batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+                 batch: Dict[str, Any], shared_data: Optional[dict] = None,
+                 **kwargs) -> Dict[str, Any]:
         critic = rl_module[CRITIC_MODULE_ID].unwrapped()
         sa_episodes = list(
             self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False)
@@ -86,11 +147,17 @@ class CentralisedCriticGAE(ConnectorV2):
                 continue
             module = rl_module[module_id].unwrapped()
             state = module_batch[Columns.OBS]["state"]
-            with torch.no_grad():
-                vf_norm = critic.values_from_state(state)
-                vf = critic.value_norm.denormalize(vf_norm)
             module_episodes = [e for e in sa_episodes if e.module_id in (None, module_id)]
             episode_lens = [len(e) for e in module_episodes]
+            with torch.no_grad():
+                if critic.is_recurrent:
+                    vf_norm, critic_h = self._recurrent_values(
+                        critic, state, module_episodes, episode_lens, ids_suffixed=bool(
+                            (shared_data or {}).get("_added_loss_mask_for_valid_episode_ts")))
+                    module_batch[CRITIC_STATE_IN] = critic_h
+                else:
+                    vf_norm = critic.values_from_state(state)
+                vf = critic.value_norm.denormalize(vf_norm)
 
             def unpad(x):
                 if isinstance(x, torch.Tensor):
@@ -130,4 +197,5 @@ class CentralisedCriticGAE(ConnectorV2):
             module_batch[Postprocessing.VALUE_TARGETS] = torch.as_tensor(
                 targets, dtype=torch.float32, device=device)
             module_batch[Columns.VF_PREDS] = vf_norm
+        self._critic_h, self._next_critic_h = self._next_critic_h, {}
         return batch

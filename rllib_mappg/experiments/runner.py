@@ -3,7 +3,8 @@
 Layout: ``<root>/<study>/<task>/<algo>/<trial>/result.json`` (Tune's own files),
 each trial evaluating greedily every ``eval_interval`` iterations on its own
 evaluation env runner. A study cell whose trials all finished is left alone; an
-interrupted one is resumed from its trials' checkpoints.
+interrupted one is resumed from its trials' checkpoints; seeds a cell lacks (more
+``--seeds`` than its first run) are added beside the trials it has.
 """
 
 from __future__ import annotations
@@ -35,35 +36,52 @@ def _run_info(studies: List[Study]) -> Dict[str, Any]:
     }
 
 
+def _seeds_in(experiment_dir: Path) -> set:
+    """Seeds of the trials already in a cell's directory (any of its Tune experiments)."""
+    seeds = set()
+    if experiment_dir.is_dir():
+        for params in experiment_dir.glob("*/params.json"):
+            seeds.add(int(json.loads(params.read_text()).get("seed") or 0))
+    return seeds
+
+
 def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> int:
-    """Trains one (task, algo) cell over the study's seeds; returns failed trials."""
+    """Trains one (task, algo) cell over the study's seeds; returns failed trials.
+
+    An interrupted cell is resumed first; seeds the cell still lacks (a rerun with
+    more ``--seeds`` than before) then run as a further Tune experiment in the
+    same directory, so finished trials are never trained again.
+    """
     from ray import tune
 
     from rllib_mappg import MAPPG
 
     storage = (root / study.name / task).resolve()
     experiment_dir = storage / algo
+    failed = 0
     if tune.Tuner.can_restore(str(experiment_dir)):
         tuner = tune.Tuner.restore(str(experiment_dir), trainable=MAPPG,
                                    resume_unfinished=True, resume_errored=True)
-    else:
-        param_space = trial_config(study, task, algo)
-        param_space["seed"] = tune.grid_search(list(range(study.seeds)))
-        tuner = tune.Tuner(
-            MAPPG,
-            param_space=param_space,
-            run_config=tune.RunConfig(
-                name=algo,
-                storage_path=str(storage),
-                stop={"num_env_steps_sampled_lifetime": study.timesteps},
-                checkpoint_config=tune.CheckpointConfig(
-                    checkpoint_frequency=CHECKPOINT_FREQ, checkpoint_at_end=True),
-                callbacks=[printer] if printer else None,
-                verbose=0,
-            ),
-        )
-    results = tuner.fit()
-    return sum(1 for r in results if r.error is not None)
+        failed += sum(1 for r in tuner.fit() if r.error is not None)
+    missing = sorted(set(range(study.seeds)) - _seeds_in(experiment_dir))
+    if not missing:
+        return failed
+    param_space = trial_config(study, task, algo)
+    param_space["seed"] = tune.grid_search(missing)
+    tuner = tune.Tuner(
+        MAPPG,
+        param_space=param_space,
+        run_config=tune.RunConfig(
+            name=algo,
+            storage_path=str(storage),
+            stop={"num_env_steps_sampled_lifetime": study.timesteps},
+            checkpoint_config=tune.CheckpointConfig(
+                checkpoint_frequency=CHECKPOINT_FREQ, checkpoint_at_end=True),
+            callbacks=[printer] if printer else None,
+            verbose=0,
+        ),
+    )
+    return failed + sum(1 for r in tuner.fit() if r.error is not None)
 
 
 def validate_studies(studies: List[Study]) -> None:

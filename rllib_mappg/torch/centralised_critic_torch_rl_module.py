@@ -14,11 +14,15 @@ from ray.rllib.core.rl_module.apis.value_function_api import ValueFunctionAPI
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
 
-from rllib_mappg.torch.layers import dense_stack, init_linear
+from rllib_mappg.torch.layers import dense_stack, init_gru, init_linear
 from rllib_mappg.torch.model_config import critic_model_config
 
 #: ModuleID of the critic inside the learner's MultiRLModule.
 CRITIC_MODULE_ID = "shared_critic"
+
+#: Train-batch column of a recurrent critic's GRU state at each sequence start
+#: ([B, critic_gru_hidden]), written by ``CentralisedCriticGAE``.
+CRITIC_STATE_IN = "critic_state_in"
 
 
 class ValueNorm(nn.Module):
@@ -69,7 +73,7 @@ class ValueNorm(nn.Module):
 
 
 class CentralisedCriticTorchRLModule(TorchRLModule, ValueFunctionAPI):
-    """V_phi(s): an MLP on the global state, trained only on the learner.
+    """V_phi(s): an MLP (optionally + GRU) on the global state, trained only on the learner.
 
     Built with ``learner_only=True``, so env runners never hold it: acting never
     sees the state. ``compute_values`` returns *normalised* values (see
@@ -81,6 +85,14 @@ class CentralisedCriticTorchRLModule(TorchRLModule, ValueFunctionAPI):
         feature_norm (True): LayerNorm on the raw state.
         activation ("relu"), layer_norm (False), orthogonal_init (False): as for
             the actor (``MAPPGActorTorchRLModule``); the value head gets gain 1.
+        critic_gru_hidden (0): 0 keeps the critic an MLP of the current state;
+            > 0 adds a GRU of that width after the MLP (then LayerNorm if
+            ``layer_norm``), as the official MAPPO's recurrent critic (R_Critic): its
+            value can depend on the state history, e.g. count steps to a time limit.
+            The GRU runs on the learner only: ``CentralisedCriticGAE`` carries its
+            state through every episode and stores it at each training sequence's
+            start (``CRITIC_STATE_IN``), computed by the critic before the update, as
+            the official code stores rollout states.
         value_norm_beta (0.99999): ValueNorm EMA decay.
     """
 
@@ -94,18 +106,50 @@ class CentralisedCriticTorchRLModule(TorchRLModule, ValueFunctionAPI):
             int(np.prod(space.shape)), cfg["critic_hidden"], input_norm=cfg["feature_norm"],
             activation=cfg["activation"], layer_norm=cfg["layer_norm"],
             orthogonal=cfg["orthogonal_init"])
+        self.gru_hidden = int(cfg["critic_gru_hidden"])
+        if self.gru_hidden:
+            self._gru = init_gru(nn.GRU(out_size, self.gru_hidden, batch_first=True),
+                                 cfg["orthogonal_init"])
+            self._gru_out_norm = (nn.LayerNorm(self.gru_hidden) if cfg["layer_norm"]
+                                  else nn.Identity())
+            out_size = self.gru_hidden
         self._v_head = init_linear(nn.Linear(out_size, 1), 1.0, cfg["orthogonal_init"])
         self.value_norm = ValueNorm(beta=cfg["value_norm_beta"])
 
+    @property
+    def is_recurrent(self) -> bool:
+        return self.gru_hidden > 0
+
     def values_from_state(self, state: torch.Tensor) -> torch.Tensor:
-        """Normalised V(s) for a state tensor of shape [..., s_dim] -> [...]."""
+        """Normalised V(s) of an MLP critic for states [..., s_dim] -> [...]."""
+        if self.is_recurrent:
+            raise ValueError("A recurrent critic needs its GRU state: use sequence_values().")
         return self._v_head(self._net(state)).squeeze(-1)
+
+    def sequence_values(self, state: torch.Tensor, h0: torch.Tensor
+                        ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Recurrent critic over sequences: states [B, T, s_dim], GRU states [B, H].
+
+        Returns the normalised values [B, T] and the GRU output after each step
+        [B, T, H] (the state the next step starts from).
+        """
+        out, _ = self._gru(self._net(state), h0.unsqueeze(0).contiguous())
+        return self._v_head(self._gru_out_norm(out)).squeeze(-1), out
+
+    def batch_values(self, module_batch: Dict[str, Any]) -> torch.Tensor:
+        """Normalised values for an actor module's train batch ([B, T] or [N])."""
+        state = module_batch[Columns.OBS]["state"]
+        if not self.is_recurrent:
+            return self.values_from_state(state)
+        return self.sequence_values(state, module_batch[CRITIC_STATE_IN])[0]
 
     @override(ValueFunctionAPI)
     def compute_values(
         self, batch: Dict[str, Any], embeddings: Optional[Any] = None
     ) -> torch.Tensor:
         obs = batch[Columns.OBS]
+        if self.is_recurrent:
+            return self.batch_values(batch)
         state = obs["state"] if isinstance(obs, dict) else obs
         return self.values_from_state(state)
 

@@ -223,7 +223,7 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
             losses[mid] = policy_loss - cfg.entropy_coeff * entropy
             self._check_finite(losses[mid], "policy-phase loss", mid)
 
-            values = critic.values_from_state(module_batch[Columns.OBS]["state"])
+            values = critic.batch_values(module_batch)
             target = critic.value_norm.normalize(module_batch[Postprocessing.VALUE_TARGETS])
             err = value_error_loss(target - values, cfg.use_huber, cfg.huber_delta)
             if cfg.use_value_clip:
@@ -363,7 +363,7 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
                     mb = _take(d, idx)
                     mask = mb[Columns.LOSS_MASK].float()
                     target = critic.value_norm.normalize(mb[Postprocessing.VALUE_TARGETS])
-                    values = critic.values_from_state(mb[Columns.OBS]["state"])
+                    values = critic.batch_values(mb)
                     err = value_error_loss(target - values, cfg.use_huber, cfg.huber_delta)
                     err_sum = err_sum + (err * mask).sum()
                     count = count + mask.sum()

@@ -110,3 +110,57 @@ def test_time_in_state_appends_elapsed_fraction_of_the_limit():
 def test_bootstrap_time_limit_must_be_a_bool():
     with pytest.raises(ValueError, match="bootstrap_time_limit must be a bool"):
         tiny(bootstrap_time_limit="no").validate()
+
+
+def _hand_recurrent_values(critic, states, h):
+    """Normalised values of a recurrent critic stepped one state at a time from h."""
+    values = []
+    with torch.no_grad():
+        for s in states:
+            v, out = critic.sequence_values(torch.as_tensor(s)[None, None], h[None])
+            values.append(float(v[0, 0]))
+            h = out[0, 0]
+    return np.array(values), h
+
+
+def test_recurrent_critic_carries_its_state_through_episodes_and_chunks():
+    from rllib_mappg import MAPPOConfig
+
+    algo = tiny(config_cls=MAPPOConfig, train_batch_size_per_learner=80).rl_module(
+        model_config={"gru_hidden": 16, "hidden": [16], "input_size": 16,
+                      "critic_gru_hidden": 8, "max_seq_len": 4}).build_algo()
+    try:
+        algo.train()
+        learner = algo.learner_group._learner
+        critic = learner.module[CRITIC_MODULE_ID].unwrapped()
+        assert critic.is_recurrent
+        h_end, continued = {}, 0
+        # Two calls: 2 envs x 40 steps each, so episodes of 25 steps run on into the
+        # second call's chunks, whose critic state comes from the first call.
+        for call in range(2):
+            episodes = algo.env_runner.sample(num_timesteps=80, explore=True,
+                                              force_reset=call == 0)
+            expected = []
+            for sa in ConnectorV2.single_agent_episode_iterator(
+                    episodes, agents_that_stepped_only=False):
+                key = (sa.multi_agent_episode_id, sa.agent_id)
+                h0 = torch.zeros(8) if sa.t_started == 0 else h_end[key]
+                continued += sa.t_started > 0
+                states = np.asarray(sa.get_observations(slice(0, len(sa) + 1))["state"])
+                # The state after the last real step enters the next chunk.
+                values, h_end[key] = _hand_recurrent_values(critic, states[:-1], h0)
+                expected.append(values)
+            batch = learner._learner_connector(
+                rl_module=learner.module, batch={}, episodes=episodes, shared_data={},
+                metrics=learner.metrics)
+            module_batch = batch["shared_policy"]
+            mask = module_batch[Columns.LOSS_MASK].numpy().astype(bool)
+            got = module_batch[Columns.VF_PREDS].numpy()[mask]
+            np.testing.assert_allclose(got, np.concatenate(expected), rtol=1e-4, atol=1e-5)
+            assert module_batch["critic_state_in"].shape == (mask.shape[0], 8)
+        assert continued > 0
+        # The recurrent critic trains (with its stored states) and stays finite.
+        result = algo.train()
+        assert np.isfinite(result["learners"][CRITIC_MODULE_ID]["vf_loss"])
+    finally:
+        algo.stop()

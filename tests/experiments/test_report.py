@@ -123,6 +123,17 @@ def test_smoke_reproduction_end_to_end_then_report_regenerates(tmp_path):
                            timeout=300, env=env)
     assert again.returncode == 0, again.stderr[-2000:]
     assert (root / "mpe_table.md").read_text() == table
+    # A rerun with more seeds trains only the missing seed, beside the finished trials.
+    mappo_dir = root / "mpe" / "spread_3" / "MAPPO"
+    before = {d.name: (d / "result.json").read_text() for d in mappo_dir.iterdir() if d.is_dir()}
+    more = subprocess.run([str(exe), "reproduce", "--profile", "smoke", "--tasks", "spread_3",
+                           "--algos", "MAPPO", "--seeds", "3", "--storage-path", str(root)],
+                          capture_output=True, text=True, timeout=900, env=env)
+    assert more.returncode == 0, more.stdout[-3000:] + more.stderr[-3000:]
+    mappo = collect(root)["mpe"]["spread_3"]["MAPPO"]
+    assert sorted(mappo) == [0, 1, 2] and len(mappo[2][0]) == len(mappo[0][0])
+    for name, text in before.items():
+        assert (mappo_dir / name / "result.json").read_text() == text
 
 
 def test_two_trials_fit_on_two_cores():

@@ -137,6 +137,42 @@ def test_critic_reads_global_state_only():
     torch.testing.assert_close(critic.compute_values(b), v)
 
 
+def test_recurrent_critic_values_depend_on_state_history():
+    critic = CentralisedCriticTorchRLModule(
+        observation_space=obs_space()["state"], action_space=gym.spaces.Discrete(5),
+        model_config={"critic_gru_hidden": 6}, learner_only=True,
+    )
+    b = batch()
+    b["critic_state_in"] = torch.zeros(B, 6)
+    v = critic.compute_values(b)
+    assert v.shape == (B, T)
+    # Changing the first state changes later values (memory); the last state's
+    # change leaves earlier values alone (causal).
+    original = b[Columns.OBS]["state"].clone()
+    # (Not a constant shift: the input LayerNorm removes those.)
+    b[Columns.OBS]["state"][:, 0] += torch.linspace(-1.0, 1.0, STATE_DIM)
+    v_first = critic.compute_values(b)
+    assert not torch.allclose(v_first[:, 1:], v[:, 1:])
+    b[Columns.OBS]["state"] = original.clone()
+    b[Columns.OBS]["state"][:, -1] += torch.linspace(-1.0, 1.0, STATE_DIM)
+    torch.testing.assert_close(critic.compute_values(b)[:, :-1], v[:, :-1])
+    # A sequence run in two halves from the carried state gives the same values.
+    state = original
+    v1, out1 = critic.sequence_values(state[:, :2], torch.zeros(B, 6))
+    v2, _ = critic.sequence_values(state[:, 2:], out1[:, -1])
+    torch.testing.assert_close(torch.cat([v1, v2], dim=1), v)
+    with pytest.raises(ValueError, match="sequence_values"):
+        critic.values_from_state(state)
+
+
+@pytest.mark.parametrize("bad", [-1, 2.5, True, "64"])
+def test_critic_gru_hidden_is_validated(bad):
+    from rllib_mappg.torch.model_config import check_model_config
+
+    with pytest.raises(ValueError, match="critic_gru_hidden"):
+        check_model_config({"critic_gru_hidden": bad})
+
+
 def test_value_norm_matches_running_moments_and_round_trips():
     norm = ValueNorm(beta=0.9)
     x1, x2 = torch.tensor([1.0, 3.0]), torch.tensor([10.0, 14.0])
