@@ -3,19 +3,23 @@
 Hyper-parameters come from the tuned examples (``tuned_examples/mappg_spread.yaml``
 for MPE tasks, ``tuned_examples/mappg_walker.yaml`` for MaMuJoCo tasks), so a
 reproduction trains exactly what ``rllib train file`` trains; a profile changes only
-the budget (env steps, seeds, train batch size, evaluation cadence).
+the budget (env steps, seeds, train batch size, evaluation cadence). The files are
+package data (``rllib_mappg/tuned_examples/``; the repository's top-level
+``tuned_examples/`` links there), so a wheel install reproduces as a clone does.
 """
 
 from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field, replace
-from pathlib import Path
+from importlib import resources
 from typing import Any, Dict, List, Optional
 
 import yaml
 
-TUNED_EXAMPLES = Path(__file__).resolve().parents[2] / "tuned_examples"
+#: The packaged tuned examples (an importlib.resources Traversable, not always a Path:
+#: the package may be imported from a zip).
+TUNED_EXAMPLES = resources.files("rllib_mappg") / "tuned_examples"
 
 #: Task name -> family, env, env_config and parameter sharing (paper V.B, V.C).
 TASKS: Dict[str, Dict[str, Any]] = {
@@ -147,9 +151,10 @@ def _tuned_config(family: str) -> Dict[str, Any]:
     if not path.is_file():
         raise FileNotFoundError(
             f"{path} not found: reproductions read their hyper-parameters from the "
-            "repository's tuned_examples/; run from a clone (pip install -e .)."
+            "package's tuned_examples/, which this installation lacks; reinstall "
+            "rllib-mappg (from a clone: pip install -e .)."
         )
-    (experiment,) = yaml.safe_load(path.read_text()).values()
+    (experiment,) = yaml.safe_load(path.read_text(encoding="utf-8")).values()
     return experiment["config"]
 
 
