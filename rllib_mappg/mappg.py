@@ -4,7 +4,8 @@ MAPPG = MAPPO's policy phase (clipped surrogate, one centralised critic V(s) on 
 global state, decentralised GRU actors on local observations) plus, every
 ``aux_interval`` iterations, an auxiliary phase that regresses each actor's
 auxiliary value head V_aux(s) onto the critic's return targets under a mirror-descent
-trust region (paper: ../shared/paper/MAPPG.txt, section IV).
+trust region (the MAPPG paper, section IV: "Multi-agent Phasic Policy Gradient";
+section numbers in this package's comments refer to it).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.env.env_runner_group import EnvRunnerGroup
 from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import (
@@ -133,7 +135,9 @@ class MAPPGConfig(AlgorithmConfig):
         md_t_start (1.0), md_t_end (0.1): t_k anneals from start to end ...
         md_anneal_timesteps (10_000_000): ... over this many sampled env steps,
         md_anneal ("linear"): or "exponential" or "constant".
-        aux_lr (None = lr): Adam step size used in the aux phase.
+        aux_lr (None = lr): Adam step size of the actors' aux-phase steps (the
+            V_aux + KL loss). The critic's extra aux epochs keep the critic's
+            policy-phase step size ``lr``: they continue the same regression.
         aux_optimizer ("shared"): "shared": the policy phase's Adam takes the
             actors' aux steps too; "separate": they use an Adam of their own (PPG's
             arrangement), so the policy phase's Adam moments see policy gradients
@@ -428,7 +432,9 @@ class MAPPGConfig(AlgorithmConfig):
                     )
             self.multi_agent(policies={SHARED_POLICY_ID}, policy_mapping_fn=map_to_shared_policy)
         else:
-            self.multi_agent(policies=set(agents), policy_mapping_fn=map_agent_to_own_module)
+            # A list, not a set: RLlib builds (and seeds) the modules in this order,
+            # and a set of strings iterates in a per-process (hash) order.
+            self.multi_agent(policies=list(agents), policy_mapping_fn=map_agent_to_own_module)
 
 
 class MAPPOConfig(MAPPGConfig):
@@ -522,6 +528,34 @@ class MAPPG(Algorithm):
         }
         for key, value in figures.items():
             self.metrics.log_value((MAPPG_RESULTS, key), value, window=1)
+
+    @override(Algorithm)
+    def evaluate(self, parallel_train_future=None) -> Dict[str, Any]:
+        """RLlib's ``evaluate()``, also where no evaluation runners were configured.
+
+        RLlib evaluates on the training group's local env runner when there is no
+        evaluation group, but with remote env runners (every tuned example) that
+        runner has no env, so ``Algorithm.from_checkpoint(path).evaluate()`` failed.
+        The first such call builds a local evaluation env runner from
+        ``evaluation_config`` (so a user's settings apply); training runs that never
+        evaluate pay nothing for it.
+        """
+        if self.eval_env_runner_group is None and getattr(self.env_runner, "env", None) is None:
+            _, env_creator = self._get_env_id_and_creator(
+                self.evaluation_config.env, self.evaluation_config)
+            # Only reached with evaluation_num_env_runners == 0 (RLlib builds the
+            # group itself otherwise), so this group is its local runner alone.
+            self.eval_env_runner_group = EnvRunnerGroup(
+                env_creator=env_creator,
+                validate_env=None,
+                default_policy_class=self.get_default_policy_class(self.config),
+                config=self.evaluation_config,
+                logdir=self.logdir,
+                tune_trial_id=self.trial_id,
+                local_env_runner=True,
+                pg_offset=self.config.num_env_runners,
+            )
+        return super().evaluate(parallel_train_future)
 
 
 class MAPPO(MAPPG):

@@ -13,6 +13,7 @@ from ray.rllib.core.learner.learner import Learner
 from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.utils.annotations import override
 
+from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
 from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
 
@@ -39,8 +40,9 @@ class MAPPGLearner(Learner, abc.ABC):
     Every policy-phase train batch (after the learner connector, so with value
     targets, zero-padded sequences and GRU states at chunk starts) is kept until
     the next aux phase, which trains on all of them and then drops them. The
-    buffer is not checkpointed: a run restored mid-cycle runs its next aux phase
-    on the iterations sampled after the restore.
+    buffer is part of the learner's state (``mappg_aux_buffer``), so a run restored
+    mid-cycle runs its next aux phase on the same iterations as without the
+    interruption.
     """
 
     @override(Learner)
@@ -61,6 +63,10 @@ class MAPPGLearner(Learner, abc.ABC):
                     bootstrap_time_limit=self.config.bootstrap_time_limit,
                 )
             )
+            # Rows and modules in a fixed agent order, not in the per-process set
+            # order of RLlib's episode iteration (CentralisedCriticGAE reads the
+            # rows back in that order).
+            insert_agent_order(self._learner_connector)
 
     @classmethod
     @override(Learner)

@@ -343,9 +343,9 @@ def test_one_module_acts_on_local_observations_without_ray(checkpoint, tmp_path)
     assert run_subprocess(code, tmp_path).stdout.strip().endswith("OK")
 
 
-def readme_python_block(heading: str) -> str:
+def readme_python_block(heading: str, index: int = 0) -> str:
     section = README.split(f"\n{heading}\n", 1)[1].split("\n## ", 1)[0]
-    return re.search(r"```python\n(.*?)```", section, flags=re.S).group(1)
+    return re.findall(r"```python\n(.*?)```", section, flags=re.S)[index]
 
 
 def test_readme_sections_sit_right_before_options():
@@ -375,3 +375,64 @@ def test_readme_evaluation_snippet_runs(checkpoint, tmp_path):
     code = code.replace("episodes=100", "episodes=2")
     code += "\nimport ray\nassert not ray.is_initialized() and result['episodes'] == 2\n"
     assert "'mean'" in run_subprocess(code, tmp_path).stdout
+
+
+def test_readme_rllib_evaluate_snippet_runs(tmp_path):
+    # A checkpoint as the tuned examples make them: remote env runners, no
+    # evaluation runners, so the local env runner has no env.
+    ckpt = tmp_path / "ckpt"
+    algo = tiny().env_runners(num_env_runners=1, num_envs_per_env_runner=1).build_algo()
+    try:
+        algo.save_to_path(str(ckpt))
+    finally:
+        algo.stop()
+    code = readme_python_block("## Evaluation", index=1)
+    assert code.count('"/path/to/checkpoint"') == 1
+    code = code.replace('"/path/to/checkpoint"', repr(str(ckpt)))
+    out = run_subprocess(code, tmp_path).stdout.split()
+    assert np.isfinite(float(out[-2])) and int(out[-1]) >= 10
+
+
+@pytest.mark.parametrize("env, env_config", [
+    ("mpe", {"scenario": "simple_spread_v3", "N": 3}),
+    ("mamujoco", {"scenario": "Walker2d", "agent_conf": "2x3", "max_episode_steps": 40}),
+], ids=["mpe", "mamujoco"])
+def test_evaluate_a_checkpoint_trained_with_remote_env_runners(env, env_config, tmp_path):
+    """As the tuned examples train (remote runners, no evaluation runners): the
+    restored algorithm evaluates with RLlib's own evaluate(), and a user's
+    evaluation settings apply."""
+    from ray.rllib.algorithms.algorithm import Algorithm
+
+    config = tiny(env=env, env_config=env_config, share_policy=env == "mpe").env_runners(
+        num_env_runners=1, num_envs_per_env_runner=1)
+    algo = config.build_algo()
+    try:
+        assert getattr(algo.env_runner, "env", None) is None
+        algo.train()
+        algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+    user_config = config.copy(copy_frozen=False).evaluation(
+        evaluation_duration=3, evaluation_duration_unit="episodes",
+        evaluation_config={"explore": False})
+    for user_eval in (False, True):
+        if user_eval:
+            restored = user_config.build_algo()
+            restored.restore_from_path(str(tmp_path / "ckpt"))
+        else:
+            restored = Algorithm.from_checkpoint(str(tmp_path / "ckpt"))
+        try:
+            result = restored.evaluate()
+            runner = restored.eval_env_runner
+            assert runner.config.explore is (not user_eval)
+            # It acts with the checkpoint's actor weights (the critic stays behind).
+            learner_w = restored.learner_group.get_weights()
+            assert CRITIC_MODULE_ID not in runner.module.keys()
+            for mid in runner.module.keys():
+                for k, v in runner.module[mid].get_state().items():
+                    np.testing.assert_allclose(np.asarray(v), np.asarray(learner_w[mid][k]))
+        finally:
+            restored.stop()
+        env_results = result["env_runners"]
+        assert np.isfinite(env_results[TEAM_RETURN_KEY])
+        assert env_results["num_episodes"] >= (3 if user_eval else 1)
