@@ -477,7 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("reproduce", help="Run a multi-seed comparison and write its report.")
     rep.add_argument("--profile", default="laptop", choices=sorted(PROFILES),
-                     help="Budget profile (default laptop: about two hours on 2 cores)")
+                     help="Budget profile (default laptop: about 1 h on 2 cores, results/laptop/)")
     rep.add_argument("--tasks", nargs="+", metavar="TASK",
                      help=f"Only these tasks, from: {', '.join(TASKS)}")
     rep.add_argument("--algos", nargs="+", metavar="ALGO",

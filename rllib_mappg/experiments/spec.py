@@ -88,8 +88,9 @@ PROFILES: Dict[str, List[Study]] = {
         Study("ablation", ["walker2d_2x3"],
               ["MAPPG", "MAPPG-NV", "MAPPG-NMD", "MAPPG-NA"], 5, 10_000_000, 25, 10),
     ],
-    # About two hours on 2 cores: Spread-3 MAPPG vs MAPPO, 3 seeds, and the Walker2d
-    # ablation at a budget where learning has only started.
+    # About 1 h on 2 cores (55 minutes measured, results/laptop/): Spread-3 MAPPG vs
+    # MAPPO, 3 seeds, and the Walker2d ablation at a budget where learning has only
+    # started.
     "laptop": [
         Study("mpe", ["spread_3"], ["MAPPG", "MAPPO"], 3, 150_000, 5, 20, train_batch_size=1600),
         Study("ablation", ["walker2d_2x3"], ["MAPPG", "MAPPG-NV", "MAPPG-NMD", "MAPPG-NA"],
