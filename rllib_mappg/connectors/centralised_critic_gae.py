@@ -20,6 +20,7 @@ from ray.rllib.utils.postprocessing.zero_padding import (
 )
 from ray.rllib.utils.typing import EpisodeType
 
+from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
 from rllib_mappg.torch.centralised_critic_torch_rl_module import (
     CRITIC_MODULE_ID,
     CRITIC_STATE_IN,
@@ -44,7 +45,9 @@ class CentralisedCriticGAE(ConnectorV2):
     MAPPO every actor module is scored by the one learner-only critic on the
     global state ``obs["state"]`` instead. Must run last in the learner pipeline,
     after ``AddOneTsToEpisodesAndTruncate`` elongated every episode by the
-    bootstrap step. Adds, per actor module:
+    bootstrap step, in a pipeline where ``OrderAgentsInBatch`` precedes
+    ``AgentToModuleMapping`` (rows are matched to episodes in ``agent_order``).
+    Adds, per actor module:
 
     - ``advantages``: GAE(gamma, lambda) on de-normalised critic values,
       standardised with the mean and std of the module's *valid* steps (MAPPO's
@@ -134,9 +137,8 @@ class CentralisedCriticGAE(ConnectorV2):
                  batch: Dict[str, Any], shared_data: Optional[dict] = None,
                  **kwargs) -> Dict[str, Any]:
         critic = rl_module[CRITIC_MODULE_ID].unwrapped()
-        sa_episodes = list(
-            self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False)
-        )
+        # The rows' order: OrderAgentsInBatch ran before AgentToModuleMapping.
+        sa_episodes = ordered_single_agent_episodes(episodes)
         # AddOneTsToEpisodesAndTruncate marks every single-agent chunk truncated, so
         # whether the *env* truncated it is read off its multi-agent episode.
         env_truncated_ids = set() if self.bootstrap_time_limit else {

@@ -104,6 +104,7 @@ from ray.rllib.utils.spaces.space_utils import (
     unsquash_action,
 )
 
+from rllib_mappg.connectors.agent_order import agent_order
 from rllib_mappg.env_runners.seeded_multi_agent_env_runner import SeededMultiAgentEnvRunner
 
 torch, _ = try_import_torch()
@@ -176,11 +177,11 @@ class _Slot:
 def _stock_agent_order(agent_ids) -> Tuple:
     """The order in which the stock env-to-module pipeline batches an env's agents.
 
-    ``AddObservationsFromEpisodesToBatch`` iterates ``set(observations.keys())`` of
-    each episode; a set built from the same keys in the same order iterates in the
-    same order within a process (string hashes are per process).
+    RLlib's own pipeline takes a set's order, which follows the per-process string
+    hash; ``SeededMultiAgentEnvRunner`` (this runner's base) reorders it into
+    ``agent_order``, so the same seed gives the same rows in every process.
     """
-    return tuple(set(agent_ids))
+    return agent_order(agent_ids)
 
 
 def _squeeze_time(x: np.ndarray) -> np.ndarray:

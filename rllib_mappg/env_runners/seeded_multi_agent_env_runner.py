@@ -1,4 +1,5 @@
-"""RLlib's stock ``MultiAgentEnvRunner`` with independent streams per sub-env."""
+"""RLlib's stock ``MultiAgentEnvRunner`` with independent streams per sub-env and a
+fixed agent order."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Any, Optional, Tuple
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.utils.annotations import override
 
+from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.env_runners.seeding import make_seeder
 
 
@@ -16,14 +18,17 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
     RLlib seeds sub-env i of runner k with ``seed + k + i`` and, without a seed,
     leaves every sub-env on the stream its env pre-check set with ``reset(seed=42)``
     (see ``rllib_mappg.env_runners.seeding``). Only the seed handed to the initial
-    reset changes here; sampling is RLlib's own. ``MAPPGConfig`` uses this class
-    for ``use_lean_env_runner=False``.
+    reset changes here; sampling is RLlib's own, except that its env-to-module
+    pipeline batches each env's agents in ``agent_order`` rather than in the
+    per-process set order (see ``rllib_mappg.connectors.agent_order``).
+    ``MAPPGConfig`` uses this class for ``use_lean_env_runner=False``.
     """
 
     @override(MultiAgentEnvRunner)
     def __init__(self, config, **kwargs):
         super().__init__(config=config, **kwargs)
         self._sub_env_seeder = make_seeder(self)
+        insert_agent_order(self._env_to_module)
 
     @override(MultiAgentEnvRunner)
     def _try_env_reset(self, *, seed: Optional[int] = None,
