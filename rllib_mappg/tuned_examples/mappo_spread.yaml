@@ -8,9 +8,11 @@
 # --use_ReLU is a store_false flag), LayerNorm after every layer and on the GRU output,
 # orthogonal init, two layers before the GRU (input layer + hidden [64]). The 25-step
 # limit is terminal there (use_proper_time_limits False) with a recurrent critic that
-# can tell the time; here: bootstrap_time_limit false with time_in_state in the critic's
-# global state. Chosen by the 500k-step ablation in results/parity/ (together they
-# matched the official curve; the network alone with bootstrapping was worse).
+# can tell the time; here: bootstrap_time_limit false, time_in_state in the critic's
+# global state, and the same recurrent critic (critic_gru_hidden 64 after the
+# critic's two 64-wide layers). Chosen by the ablations in results/parity/ (network +
+# time-limit rule together matched the official curve to 500k; the recurrent critic
+# then gained 3-4 at 250k-750k over the MLP critic).
 # Aux-phase values: the paper gives none; K_aux and m follow PPG's structure (E_aux 6,
 # beta_clone 1.0) scaled to MAPPO's shorter policy phases; t_k 1 -> 0.1 (paper IV.C:
 # "slowly decreases from 1 to near 0") over the whole budget.
@@ -46,6 +48,7 @@ mappo-spread-3:
       activation: tanh
       layer_norm: true
       orthogonal_init: true
+      critic_gru_hidden: 64
     use_aux_phase: false
     aux_interval: 4
     aux_epochs: 4
