@@ -20,6 +20,8 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import yaml
 
+from rllib_mappg.cli_common import CLIError, parse_json_object  # noqa: F401  (CLIError re-exported)
+
 #: Keys of one experiment in a tuned-example file.
 EXPERIMENT_KEYS = ("run", "env", "stop", "config", "num_samples")
 #: Algorithms ``run:`` may name.
@@ -31,26 +33,10 @@ RESULT_FILE = "result.json"
 PROGRESS_FILE = "progress.csv"
 
 
-class CLIError(Exception):
-    """A user error: printed as one message, exit status 2."""
-
-
 def _algo_classes() -> Dict[str, type]:
     from rllib_mappg import MAPPG, MAPPO
 
     return {"MAPPG": MAPPG, "MAPPO": MAPPO}
-
-
-def _parse_json(text: Optional[str], flag: str) -> Dict[str, Any]:
-    if not text:
-        return {}
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise CLIError(f"{flag} is not valid JSON ({e.msg} at position {e.pos}): {text!r}")
-    if not isinstance(value, dict):
-        raise CLIError(f"{flag} must be a JSON object, e.g. '{{\"key\": 1}}', got {text!r}")
-    return value
 
 
 def load_experiments(path: str) -> Dict[str, Dict[str, Any]]:
@@ -382,8 +368,8 @@ def _first_line(error: BaseException) -> str:
 
 def cmd_train_file(args: argparse.Namespace) -> int:
     experiments = load_experiments(args.file)
-    stop_override = _parse_json(args.stop, "--stop")
-    config_override = _parse_json(args.config, "--config")
+    stop_override = parse_json_object(args.stop, "--stop", '{"num_env_steps_sampled_lifetime": 40000}')
+    config_override = parse_json_object(args.config, "--config", '{"seed": 1}')
     for exp in experiments.values():
         if stop_override:
             exp["stop"] = stop_override

@@ -46,6 +46,8 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 
+from rllib_mappg.cli_common import CLIError, parse_json_object
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
@@ -161,7 +163,7 @@ def load_checkpoint_config(path: Any):
 
 
 def _module_ids(p: Path) -> list[str]:
-    from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+    from rllib_mappg.mappg import CRITIC_MODULE_ID
 
     root = p / _MODULES_SUBDIR
     if not root.is_dir():
@@ -500,21 +502,6 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Episode i resets the env with seed + i (default 0)")
 
 
-def _json_object(text: Optional[str], flag: str) -> Dict[str, Any]:
-    from rllib_mappg.cli import CLIError
-
-    if text is None:
-        return {}
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise CLIError(f"{flag} is not valid JSON ({e.msg} at position {e.pos}): {text!r}. "
-                       "Quote it for the shell, e.g. --env-config '{\"max_cycles\": 50}'.")
-    if not isinstance(value, dict):
-        raise CLIError(f"{flag} must be a JSON object, e.g. '{{\"max_cycles\": 50}}', got {text!r}.")
-    return value
-
-
 def _is_within(path: Path, root: Path) -> bool:
     try:
         path.relative_to(root)
@@ -542,13 +529,11 @@ def summary_lines(result: Mapping[str, Any]) -> list[str]:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """``rllib evaluate``: prints a summary, writes JSON with ``--output``. Returns 0.
 
-    User errors raise ``rllib_mappg.cli.CLIError`` (exit status 2), before any
+    User errors raise ``rllib_mappg.cli_common.CLIError`` (exit status 2), before any
     episode runs where possible. Never writes into the checkpoint directory; an
     existing ``--output`` is kept unless ``--force`` is given.
     """
-    from rllib_mappg.cli import CLIError
-
-    env_config = _json_object(args.env_config, "--env-config")
+    env_config = parse_json_object(args.env_config, "--env-config", '{"max_cycles": 50}')
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}.")
     if args.seed < 0:
@@ -607,10 +592,8 @@ if __name__ == "__main__":  # python -m rllib_mappg.evaluation CHECKPOINT ...
                                       description="Evaluate a MAPPG/MAPPO checkpoint.")
     add_evaluate_arguments(_parser)
     _args = _parser.parse_args()
-    from rllib_mappg.cli import CLIError as _CLIError
-
     try:
         sys.exit(cmd_evaluate(_args))
-    except _CLIError as _e:
+    except CLIError as _e:
         print(f"rllib evaluate: error: {_e}", file=sys.stderr)
         sys.exit(2)

@@ -35,7 +35,6 @@ from ray.rllib.utils.metrics import (
 from rllib_mappg.callbacks import TeamReturnCallback
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
 from rllib_mappg.schedules import MD_ANNEAL_MODES, md_step_size
-from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
 from rllib_mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS, check_model_config
 
 logger = logging.getLogger(__name__)
@@ -43,6 +42,9 @@ logger = logging.getLogger(__name__)
 AUX_KL_MODES = ("mirror_descent", "ppg")
 AUX_OPTIMIZER_MODES = ("separate", "shared")
 SHARED_POLICY_ID = "shared_policy"
+#: ModuleID of the centralised critic inside the learner's MultiRLModule (learner only:
+#: env runners never hold it).
+CRITIC_MODULE_ID = "shared_critic"
 #: Top-level key of MAPPG's own per-iteration figures in the result dict.
 MAPPG_RESULTS = "mappg"
 

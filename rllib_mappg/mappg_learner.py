@@ -15,7 +15,7 @@ from ray.rllib.utils.annotations import override
 
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
-from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+from rllib_mappg.mappg import CRITIC_MODULE_ID
 
 #: Columns of each policy-phase train batch kept for the aux phase.
 AUX_COLUMNS = (

@@ -18,11 +18,9 @@ from ray.rllib.utils.metrics import ALL_MODULES
 from ray.rllib.utils.torch_utils import clip_gradients
 from ray.rllib.utils.typing import ModuleID
 
+from rllib_mappg.mappg import CRITIC_MODULE_ID
 from rllib_mappg.mappg_learner import MAPPGLearner
-from rllib_mappg.torch.centralised_critic_torch_rl_module import (
-    CRITIC_MODULE_ID,
-    ValueNorm,
-)
+from rllib_mappg.torch.centralised_critic_torch_rl_module import ValueNorm
 from rllib_mappg.torch.mappg_torch_rl_module import AUX_VALUES
 
 
