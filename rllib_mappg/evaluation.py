@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
+from ray.rllib.algorithms.algorithm import Algorithm
 
 from rllib_mappg.cli_common import CLIError, parse_json_object
 
@@ -58,8 +59,9 @@ __all__ = [
     "cmd_evaluate",
 ]
 
-_CHECKPOINT_JSON = "rllib_checkpoint.json"
-_CTOR_FILE = "class_and_ctor_args.pkl"
+# RLlib's own names of an algorithm checkpoint's metadata and constructor files.
+_CHECKPOINT_JSON = Algorithm.METADATA_FILE_NAME
+_CTOR_FILE = Algorithm.CLASS_AND_CTOR_ARGS_FILE_NAME
 _MODULES_SUBDIR = os.path.join("learner_group", "learner", "rl_module")
 
 
@@ -211,9 +213,9 @@ def _build_env(env: Any, env_config: Dict[str, Any]):
     if isinstance(env, str) and env in ENV_CREATORS:
         return make_env(env, env_config)
     # Another registered env name (register_env) or an env class.
-    from rllib_mappg.mappg import _make_env
+    from rllib_mappg.mappg import make_env_instance
 
-    return _make_env(env, env_config)
+    return make_env_instance(env, env_config)
 
 
 def _local_space(space: Any) -> Any:

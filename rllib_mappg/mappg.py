@@ -59,8 +59,9 @@ def map_agent_to_own_module(agent_id, episode=None, **kwargs) -> str:
     return str(agent_id)
 
 
-def _make_env(env: Any, env_config: Dict[str, Any]):
-    """One env instance from a registered name, a gymnasium id or a class."""
+def make_env_instance(env: Any, env_config: Dict[str, Any]):
+    """One env instance, as an env runner would make it, from a name registered with
+    ``ray.tune.register_env``, a gymnasium id or an env class (the config's ``env``)."""
     from ray.rllib.env.env_context import EnvContext
     from ray.tune.registry import ENV_CREATOR, _global_registry
 
@@ -401,7 +402,7 @@ class MAPPGConfig(AlgorithmConfig):
 
     def _set_policies_from_env(self) -> None:
         """Derive one shared actor or one actor per agent from the env's agents."""
-        env = _make_env(self.env, self.env_config)
+        env = make_env_instance(self.env, self.env_config)
         try:
             agents = list(env.possible_agents)
             obs_spaces = {a: env.get_observation_space(a) for a in agents}
