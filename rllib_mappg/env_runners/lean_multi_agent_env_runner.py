@@ -1070,7 +1070,9 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
                     logger.exception(
                         "LeanMultiAgentEnvRunner: environment step failed and "
                         "'config.restart_failed_sub_environments' is False: %s", e)
-                    raise RuntimeError from e
+                    # The env's own message (e.g. EnvOutputError's agent, key and
+                    # step) must reach the user, not only the chained traceback.
+                    raise RuntimeError(f"Environment step failed: {e}") from e
                 if not isinstance(e, StepFailedRecreateEnvError):
                     logger.exception(
                         "LeanMultiAgentEnvRunner: environment step failed; recreating and "

@@ -10,11 +10,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from rllib_mappg.envs.base import GlobalStateMultiAgentEnv
+from rllib_mappg.envs.base import EnvOutputError, GlobalStateMultiAgentEnv, check_action_space
 from rllib_mappg.envs.mamujoco import MaMuJoCoEnv
 from rllib_mappg.envs.mpe import MPEEnv
 
-__all__ = ["GlobalStateMultiAgentEnv", "MPEEnv", "MaMuJoCoEnv", "ENV_CREATORS", "make_env", "register_envs"]
+__all__ = ["GlobalStateMultiAgentEnv", "MPEEnv", "MaMuJoCoEnv", "ENV_CREATORS", "EnvOutputError",
+           "check_action_space", "make_env", "register_envs"]
 
 #: Registered env name -> env class (each takes the env_config dict).
 ENV_CREATORS: dict[str, type[GlobalStateMultiAgentEnv]] = {"mpe": MPEEnv, "mamujoco": MaMuJoCoEnv}

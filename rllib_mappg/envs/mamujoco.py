@@ -198,7 +198,7 @@ class MaMuJoCoEnv(GlobalStateMultiAgentEnv):
         "MaMuJoCo: per-step team reward = the single-agent task's reward, which mamujoco "
         "already gives every agent (not summed over agents). Episode return = team return. "
         "RLlib's episode_return_mean sums over agents (= n_agents x team return); read "
-        "agent_episode_returns_mean/<agent> instead."
+        "env_runners/team_episode_return_mean instead."
     )
 
     def __init__(self, env_config: Mapping[str, Any] | None = None) -> None:

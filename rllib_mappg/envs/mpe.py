@@ -42,7 +42,7 @@ episode return is the team return, which is the quantity MAPPO logs as
 ``average_episode_rewards`` (mean per-step reward x episode length). Note that
 RLlib's ``env_runners/episode_return_mean`` sums the returns of all agents, i.e.
 it is ``n_agents`` x the team return: compare the anchors with
-``env_runners/agent_episode_returns_mean/<any agent>`` (or divide by n_agents).
+``env_runners/team_episode_return_mean``, which the package logs.
 
 Random policy (uniform discrete actions), 25 steps, mean over 1000 seeded
 episodes (standard error in brackets), measured with this adapter, against the
@@ -108,7 +108,7 @@ MPE_VARIANTS = ("original", "mpe2")
 _SL = "simple_speaker_listener_v4"
 _RLLIB_METRIC_NOTE = (
     " RLlib's episode_return_mean sums over agents (= n_agents x team return); read "
-    "agent_episode_returns_mean/<agent> instead."
+    "env_runners/team_episode_return_mean instead."
 )
 
 # Landmark spawn scale of the original (on-policy) scenarios.
