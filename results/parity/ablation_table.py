@@ -13,11 +13,12 @@ RUNS = {
     "abl_base_s1": "old defaults (ReLU, no LayerNorm, PyTorch init, 3 layers before the GRU, Adam eps 1e-8, bootstrap at the time limit)",
     "abl_timeterm_s1": "old defaults + time limit terminal + time in the critic's state",
     "abl_offnet_s1": "official network (Tanh, LayerNorm, orthogonal, 2 layers) + Adam eps 1e-5, bootstrap",
-    "abl_offnet_timeterm_s1": "official network + Adam eps 1e-5 + time limit terminal + time in state (new MPE default)",
-    "abl_offnet_timeterm_noln_s1": "new default without LayerNorm",
-    "abl_offnet_timeterm_relu_s1": "new default with ReLU instead of Tanh",
+    "abl_offnet_timeterm_s1": "official network + Adam eps 1e-5 + time limit terminal + time in state (the previous MPE default: MLP critic)",
+    "abl_offnet_timeterm_noln_s1": "previous default without LayerNorm",
+    "abl_offnet_timeterm_relu_s1": "previous default with ReLU instead of Tanh",
+    "rcritic_s1": "previous default + recurrent critic (critic_gru_hidden 64): today's MPE default",
 }
-POINTS = (100_000, 250_000, 500_000)
+POINTS = (100_000, 250_000, 500_000, 750_000, 1_000_000)
 
 
 def curve(run):
@@ -33,7 +34,8 @@ def curve(run):
 
 print("| variant (Spread-3, MAPPO, seed 1) | " + " | ".join(f"{p // 1000}k" for p in POINTS) + " |")
 print("|---|" + "---:|" * len(POINTS))
-print("| official MAPPO code, seeds 1 / 2 | -176.9 / -176.2 | -161.1 / -158.0 | -147.2 / -146.0 |")
+print("| official MAPPO code, seeds 1 / 2 | -176.9 / -176.2 | -161.1 / -158.0 | -147.2 / -146.0 "
+      "| -137.6 / -139.6 | -132.6 / -130.6 |")
 for run, text in RUNS.items():
     steps, values = curve(run)
     cells = []
