@@ -9,9 +9,6 @@ result.json, TensorBoard events, checkpoints) under ``--storage-path``.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
-import json
 import math
 import os
 import sys
@@ -21,6 +18,7 @@ from typing import Any, Dict, List, Optional, Tuple
 import yaml
 
 from rllib_mappg.cli_common import CLIError, parse_json_object  # noqa: F401  (CLIError re-exported)
+from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
 
 #: Keys of one experiment in a tuned-example file.
 EXPERIMENT_KEYS = ("run", "env", "stop", "config", "num_samples")
@@ -28,9 +26,6 @@ EXPERIMENT_KEYS = ("run", "env", "stop", "config", "num_samples")
 RUNNABLE = ("MAPPG", "MAPPO")
 DEFAULT_STORAGE = "~/ray_results"
 DEFAULT_CHECKPOINT_FREQ = 10
-#: Tune's per-trial logs, in each trial directory.
-RESULT_FILE = "result.json"
-PROGRESS_FILE = "progress.csv"
 
 
 def _algo_classes() -> Dict[str, type]:
@@ -259,12 +254,7 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
             run_config=run_config,
         )
     results = tuner.fit()
-    for trial_dir in restored:
-        # Tune's CSV logger appended the new rows under the old header but in the
-        # column order of the first new result, which need not be the header's.
-        if (trial_dir / RESULT_FILE).is_file():
-            rows = _result_rows((trial_dir / RESULT_FILE).read_text())
-            _rewrite_progress_csv(trial_dir, [result for _, result in rows])
+    realign_progress_csv(restored)
     paths, status = [], 0
     # A trial that neither failed nor reported done=True was interrupted (Ctrl+C).
     unfinished = [r for r in results if r.error is None and not (r.metrics or {}).get("done")]
@@ -283,81 +273,6 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
         if result.checkpoint is not None:
             paths.append(result.checkpoint.path)
     return status, paths
-
-
-def trim_logs_to_restore_points(experiment_dir: str) -> Dict[Path, int]:
-    """Before ``Tuner.restore``: cuts the result.json and progress.csv of each trial
-    that will run again back to the iteration it restarts after.
-
-    Tune appends to these files on restore, so the iterations logged between a trial's
-    last checkpoint and the interruption would appear twice. Rows up to the checkpoint
-    are kept. Returns {trial directory: iteration restarted after (0: from scratch)}.
-    """
-    from ray.tune import ExperimentAnalysis
-    from ray.tune.experiment import Trial
-
-    points: Dict[Path, int] = {}
-    # The same newest experiment state Tuner.restore reads, so the same checkpoints:
-    # a checkpoint written after that state was saved is not restored from.
-    for trial in ExperimentAnalysis(experiment_dir).trials:
-        if trial.status == Trial.TERMINATED:
-            continue  # not run again, its files stay as they are
-        checkpoint = trial.latest_checkpoint_result
-        # Trainable.restore takes its iteration count from these metrics.
-        iteration = int(checkpoint.metrics.get("training_iteration", 0)) if checkpoint else 0
-        trial_dir = Path(trial.path)
-        result_file = trial_dir / RESULT_FILE
-        if result_file.is_file():
-            text = result_file.read_text()
-            kept = [(line, result) for line, result in _result_rows(text)
-                    if result.get("training_iteration", 0) <= iteration]
-            if "".join(line for line, _ in kept) != text:
-                _replace_file(result_file, "".join(line for line, _ in kept))
-            _rewrite_progress_csv(trial_dir, [result for _, result in kept])
-        points[trial_dir] = iteration
-    return points
-
-
-def _result_rows(text: str) -> List[Tuple[str, Dict[str, Any]]]:
-    """(line, parsed result) for each complete line of a result.json."""
-    rows = []
-    for line in text.splitlines(keepends=True):
-        try:
-            result = json.loads(line)
-        except ValueError:
-            continue  # torn by the kill while being written or copied
-        if isinstance(result, dict):
-            rows.append((line if line.endswith("\n") else line + "\n", result))
-    return rows
-
-
-def _rewrite_progress_csv(trial_dir: Path, results: List[Dict[str, Any]]) -> None:
-    """progress.csv rendered from result.json as Tune's CSV logger writes it, under
-    the header already there (the first result's columns), so that every row lines up."""
-    from ray.tune.utils import flatten_dict
-
-    path = trial_dir / PROGRESS_FILE
-    if not path.is_file():
-        return  # CSV logging was off
-    with path.open(newline="") as f:
-        header = next(csv.reader(f), None)
-    flat = [flatten_dict({k: v for k, v in r.items() if k != "config"}, delimiter="/")
-            for r in results]
-    out = io.StringIO()
-    if flat:
-        # An empty file instead makes Tune write a header for its own next rows.
-        writer = csv.DictWriter(out, header or list(flat[0]), extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(flat)
-    _replace_file(path, out.getvalue())
-
-
-def _replace_file(path: Path, text: str) -> None:
-    # A kill while writing must not leave a half-written log.
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def _first_line(error: BaseException) -> str:

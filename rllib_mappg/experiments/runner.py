@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Dict, List
 
 from rllib_mappg.experiments.spec import Study, trial_config
+from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
 
 CHECKPOINT_FREQ = 10
 
@@ -60,9 +61,11 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
     experiment_dir = storage / algo
     failed = 0
     if tune.Tuner.can_restore(str(experiment_dir)):
+        restored = trim_logs_to_restore_points(str(experiment_dir))
         tuner = tune.Tuner.restore(str(experiment_dir), trainable=MAPPG,
                                    resume_unfinished=True, resume_errored=True)
         failed += sum(1 for r in tuner.fit() if r.error is not None)
+        realign_progress_csv(restored)
     missing = sorted(set(range(study.seeds)) - _seeds_in(experiment_dir))
     if not missing:
         return failed
