@@ -45,6 +45,9 @@ SHARED_POLICY_ID = "shared_policy"
 #: ModuleID of the centralised critic inside the learner's MultiRLModule (learner only:
 #: env runners never hold it).
 CRITIC_MODULE_ID = "shared_critic"
+#: Train-batch column of a recurrent critic's GRU state at each sequence start
+#: ([B, critic_gru_hidden]), written by ``CentralisedCriticGAE``.
+CRITIC_STATE_IN = "critic_state_in"
 #: Top-level key of MAPPG's own per-iteration figures in the result dict.
 MAPPG_RESULTS = "mappg"
 

@@ -15,7 +15,7 @@ from ray.rllib.utils.annotations import override
 
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
-from rllib_mappg.mappg import CRITIC_MODULE_ID
+from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN
 
 #: Columns of each policy-phase train batch kept for the aux phase.
 AUX_COLUMNS = (
@@ -23,6 +23,8 @@ AUX_COLUMNS = (
     Columns.STATE_IN,
     Columns.LOSS_MASK,
     Postprocessing.VALUE_TARGETS,
+    # A recurrent critic's GRU states at the sequence starts, for its aux epochs.
+    CRITIC_STATE_IN,
 )
 
 

@@ -21,8 +21,7 @@ from ray.rllib.utils.postprocessing.zero_padding import (
 from ray.rllib.utils.typing import EpisodeType
 
 from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
-from rllib_mappg.mappg import CRITIC_MODULE_ID
-from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_STATE_IN
+from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN
 
 
 def _valid_rows(module_batch: Dict[str, Any], episode_lens: List[int], unpad) -> np.ndarray:

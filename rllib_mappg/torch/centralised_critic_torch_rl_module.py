@@ -14,13 +14,9 @@ from ray.rllib.core.rl_module.apis.value_function_api import ValueFunctionAPI
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
 
-from rllib_mappg.mappg import CRITIC_MODULE_ID  # noqa: F401  (re-exported)
+from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN  # noqa: F401  (re-exported)
 from rllib_mappg.torch.layers import dense_stack, init_gru, init_linear
 from rllib_mappg.torch.model_config import critic_model_config
-
-#: Train-batch column of a recurrent critic's GRU state at each sequence start
-#: ([B, critic_gru_hidden]), written by ``CentralisedCriticGAE``.
-CRITIC_STATE_IN = "critic_state_in"
 
 
 class ValueNorm(nn.Module):

@@ -124,9 +124,8 @@ def _hand_recurrent_values(critic, states, h):
 
 
 def test_recurrent_critic_carries_its_state_through_episodes_and_chunks():
-    from rllib_mappg import MAPPOConfig
-
-    algo = tiny(config_cls=MAPPOConfig, train_batch_size_per_learner=80).rl_module(
+    # MAPPG with an aux phase every iteration: its critic epochs need the stored states.
+    algo = tiny(train_batch_size_per_learner=80, aux_interval=1).rl_module(
         model_config={"gru_hidden": 16, "hidden": [16], "input_size": 16,
                       "critic_gru_hidden": 8, "max_seq_len": 4}).build_algo()
     try:
@@ -159,8 +158,11 @@ def test_recurrent_critic_carries_its_state_through_episodes_and_chunks():
             np.testing.assert_allclose(got, np.concatenate(expected), rtol=1e-4, atol=1e-5)
             assert module_batch["critic_state_in"].shape == (mask.shape[0], 8)
         assert continued > 0
-        # The recurrent critic trains (with its stored states) and stays finite.
+        # The recurrent critic trains (with its stored states, also in the aux
+        # phase's critic epochs) and stays finite.
         result = algo.train()
+        assert result["mappg"]["aux_phase_ran"] == 1.0
         assert np.isfinite(result["learners"][CRITIC_MODULE_ID]["vf_loss"])
+        assert np.isfinite(result["learners"][CRITIC_MODULE_ID]["aux_critic_loss"])
     finally:
         algo.stop()
