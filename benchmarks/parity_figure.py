@@ -37,8 +37,12 @@ def main() -> None:
     parser.add_argument("results", type=Path)
     parser.add_argument("--study", default="parity_mpe")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--previous", type=Path, default=None,
+                        help="Another results root whose MAPPO curve is drawn dashed "
+                             "(e.g. the study of an earlier default)")
+    parser.add_argument("--previous-label", default="MAPPO, previous default")
     args = parser.parse_args()
-    cells = collect(args.results, metric="train")[args.study]["spread_3"]
+    cells = collect(args.results, metric="train", finished_only=True)[args.study]["spread_3"]
 
     import matplotlib
 
@@ -59,6 +63,11 @@ def main() -> None:
             # Mean of the 9 iterations around the point, as in the parity issue.
             i = int(np.argmin(np.abs(np.asarray(steps) - point)))
             table.setdefault(point, {})[algo] = float(mean[max(0, i - 4): i + 5].mean())
+    if args.previous is not None:
+        prev = collect(args.previous, metric="train", finished_only=True)[args.study]["spread_3"]["MAPPO"]
+        steps, curves = align([h for _, h in sorted(prev.items())])
+        ax.plot(steps, curves.mean(axis=0), "--", color="grey",
+                label=f"{args.previous_label} (n={curves.shape[0]})")
     xs = list(OFFICIAL)
     ax.plot(xs, [np.mean(v) for v in OFFICIAL.values()], "ko", label="official MAPPO (mean of 2 seeds)")
     for point in xs[1:]:  # the first official point is a single update: plotted only

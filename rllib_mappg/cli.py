@@ -341,7 +341,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     try:
         report = write_report(Path(args.results), Path(args.output) if args.output else None,
-                              metric=args.metric)
+                              metric=args.metric, finished_only=args.finished_only)
     except (FileNotFoundError, ValueError) as e:
         raise CLIError(str(e))
     print(f"Report: {report}")
@@ -392,6 +392,9 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="Regenerate tables and figures from saved results.")
     report.add_argument("results", help="Results root written by `rllib reproduce`")
     report.add_argument("--output", help="Where to write the report (default: the results root)")
+    report.add_argument("--finished-only", action="store_true",
+                        help="Score only trials that reached their stop criterion (others "
+                             "are named on stderr and left out)")
     report.add_argument("--metric", default="eval", choices=["eval", "train"],
                         help="Score greedy evaluations (eval, default) or the training "
                         "iterations' team return (train, the official MAPPO code's logged "

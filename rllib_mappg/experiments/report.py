@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
@@ -66,13 +67,33 @@ def read_trial(trial_dir: Path, metric: str = "eval") -> Optional[Tuple[int, His
     return int(seed or 0), (steps, returns)
 
 
-def collect(root: Path, metric: str = "eval") -> Dict[str, Dict[str, Dict[str, Dict[int, History]]]]:
-    """{study: {task: {algo: {seed: history}}}} for every trial under ``root``."""
+def trial_finished(trial_dir: Path) -> bool:
+    """Whether a trial reached its stop criterion (Tune's ``done`` on its last result)."""
+    result_file = trial_dir / "result.json"
+    if not result_file.is_file():
+        return False
+    lines = [line for line in result_file.read_text().splitlines() if line.strip()]
+    try:
+        return bool(lines) and bool(json.loads(lines[-1]).get("done"))
+    except ValueError:
+        return False
+
+
+def collect(root: Path, metric: str = "eval", finished_only: bool = False
+            ) -> Dict[str, Dict[str, Dict[str, Dict[int, History]]]]:
+    """{study: {task: {algo: {seed: history}}}} for every trial under ``root``.
+
+    ``finished_only``: leave out trials still running or interrupted (their last
+    iterations are not the budget's last), naming each on stderr.
+    """
     out: Dict[str, Dict[str, Dict[str, Dict[int, History]]]] = {}
     for study_dir in sorted(p for p in root.iterdir() if p.is_dir()):
         for task_dir in sorted(p for p in study_dir.iterdir() if p.is_dir() and p.name in TASKS):
             for algo_dir in sorted(p for p in task_dir.iterdir() if p.is_dir() and p.name in ALGOS):
                 for trial_dir in sorted(p for p in algo_dir.iterdir() if p.is_dir()):
+                    if finished_only and not trial_finished(trial_dir):
+                        print(f"report: left out unfinished trial {trial_dir}", file=sys.stderr)
+                        continue
                     trial = read_trial(trial_dir, metric)
                     if trial and trial[1][0]:
                         seed, history = trial
@@ -142,7 +163,8 @@ def study_figure(tasks: Dict[str, Dict[str, Dict[int, History]]], path: Path, ti
     plt.close(fig)
 
 
-def write_report(root: Path, output: Optional[Path] = None, metric: str = "eval") -> Path:
+def write_report(root: Path, output: Optional[Path] = None, metric: str = "eval",
+                 finished_only: bool = False) -> Path:
     """Writes every study's table and figure and ``report.md``; returns its path.
 
     ``metric``: "eval" or "train", see :func:`read_trial`.
@@ -155,7 +177,7 @@ def write_report(root: Path, output: Optional[Path] = None, metric: str = "eval"
         raise FileNotFoundError(f"No results directory {root}: run `rllib reproduce` first.")
     output = Path(output or root)
     output.mkdir(parents=True, exist_ok=True)
-    data = collect(root, metric)
+    data = collect(root, metric, finished_only=finished_only)
     if not data:
         raise ValueError(f"No {label} histories under {root} (expected "
                          "<study>/<task>/<algo>/<trial>/result.json with such results).")

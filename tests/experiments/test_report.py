@@ -13,13 +13,14 @@ from rllib_mappg.experiments.report import collect, write_report
 from rllib_mappg.experiments.spec import select, trial_config
 
 
-def fake_trial(root, study, task, algo, seed, returns):
+def fake_trial(root, study, task, algo, seed, returns, done=True):
     trial = root / study / task / algo / f"MAPPG_trial_{seed}"
     trial.mkdir(parents=True)
     (trial / "params.json").write_text(json.dumps({"seed": seed}))
     lines = []
     for i, value in enumerate(returns):
-        result = {"num_env_steps_sampled_lifetime": (i + 1) * 100, "training_iteration": i + 1}
+        result = {"num_env_steps_sampled_lifetime": (i + 1) * 100, "training_iteration": i + 1,
+                  "done": done and i == len(returns) - 1}
         if value is not None:
             result["evaluation"] = {"env_runners": {"team_episode_return_mean": value}}
         lines.append(json.dumps(result))
@@ -45,6 +46,17 @@ def test_report_from_synthetic_histories(tmp_path):
     for name in ("mpe_curves.png", "ablation_curves.png", "report.md"):
         assert (tmp_path / "out" / name).stat().st_size > 0
     assert "mpe_curves.png" in report.read_text()
+
+
+def test_finished_only_leaves_out_trials_that_did_not_reach_their_budget(tmp_path, capsys):
+    fake_trial(tmp_path, "mpe", "spread_3", "MAPPO", 0, [-150.0] * 12)
+    fake_trial(tmp_path, "mpe", "spread_3", "MAPPO", 1, [-140.0] * 12)
+    fake_trial(tmp_path, "mpe", "spread_3", "MAPPO", 2, [-210.0] * 3, done=False)  # still running
+    assert sorted(collect(tmp_path)["mpe"]["spread_3"]["MAPPO"]) == [0, 1, 2]
+    assert sorted(collect(tmp_path, finished_only=True)["mpe"]["spread_3"]["MAPPO"]) == [0, 1]
+    assert "MAPPG_trial_2" in capsys.readouterr().err
+    assert main(["report", str(tmp_path), "--finished-only"]) == 0
+    assert "**-145.0 ± 7.1** (n=2)" in (tmp_path / "mpe_table.md").read_text()
 
 
 def test_train_metric_scores_the_training_iterations(tmp_path):
