@@ -34,6 +34,16 @@ def hand_gae(rewards, values, bootstrap, gamma=GAMMA, lam=LAMBDA):
     return adv, adv + np.array(values[:-1])
 
 
+def learner_batch(learner, episodes):
+    """The shared actor's train batch from the learner's own connector pipeline, and its
+    loss mask (the real steps)."""
+    batch = learner._learner_connector(
+        rl_module=learner.module, batch={}, episodes=episodes, shared_data={},
+        metrics=learner.metrics)
+    module_batch = batch["shared_policy"]
+    return module_batch, module_batch[Columns.LOSS_MASK].numpy().astype(bool)
+
+
 def run_pipeline(bootstrap_time_limit, time_in_state):
     env_config = {"scenario": "simple_spread_v3", "N": 3, "time_in_state": time_in_state}
     # 2 envs x 40 steps: one finished (truncated at 25) and one unfinished chunk each.
@@ -59,11 +69,7 @@ def run_pipeline(bootstrap_time_limit, time_in_state):
             expected_adv.append(adv)
             expected_targets.append(targets)
             env_truncated.append(finished)
-        batch = learner._learner_connector(
-            rl_module=learner.module, batch={}, episodes=episodes, shared_data={},
-            metrics=learner.metrics)
-        module_batch = batch["shared_policy"]
-        mask = module_batch[Columns.LOSS_MASK].numpy().astype(bool)
+        module_batch, mask = learner_batch(learner, episodes)
         got_adv = module_batch[Postprocessing.ADVANTAGES].numpy()[mask]
         got_targets = module_batch[Postprocessing.VALUE_TARGETS].numpy()[mask]
     finally:
@@ -149,11 +155,7 @@ def test_recurrent_critic_carries_its_state_through_episodes_and_chunks():
                 # The state after the last real step enters the next chunk.
                 values, h_end[key] = _hand_recurrent_values(critic, states[:-1], h0)
                 expected.append(values)
-            batch = learner._learner_connector(
-                rl_module=learner.module, batch={}, episodes=episodes, shared_data={},
-                metrics=learner.metrics)
-            module_batch = batch["shared_policy"]
-            mask = module_batch[Columns.LOSS_MASK].numpy().astype(bool)
+            module_batch, mask = learner_batch(learner, episodes)
             got = module_batch[Columns.VF_PREDS].numpy()[mask]
             np.testing.assert_allclose(got, np.concatenate(expected), rtol=1e-4, atol=1e-5)
             assert module_batch["critic_state_in"].shape == (mask.shape[0], 8)
