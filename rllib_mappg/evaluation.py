@@ -11,15 +11,13 @@ runs full episodes the way RLlib's multi-agent env runner acts:
 - stateful modules (the package's GRU actor) get ``STATE_IN`` from
   ``module.get_initial_state()`` at the start of every episode and their own
   ``STATE_OUT`` after that, with a time axis of length 1 on the inputs;
-- ``explore=False`` (greedy): ``forward_inference``, then
-  ``get_inference_action_dist_cls().from_logits(...).to_deterministic().sample()``
-  (argmax for Categorical, the mean for a diagonal Gaussian), as RLlib's
-  ``GetActions`` connector does; ``explore=True``: ``forward_exploration`` and a
-  sample of ``get_exploration_action_dist_cls()``;
-- actions go to the env as RLlib's ``NormalizeAndClipActions`` connector sends
-  them: with ``config.normalize_actions`` (RLlib's default) Box actions are
-  unsquashed from [-1, 1] to the space's bounds (and clipped), else with
-  ``config.clip_actions`` they are clipped; Discrete actions pass unchanged.
+- actions come from the actor module's own ``compute_actions`` (the acting path
+  a deployed policy uses too): ``explore=False`` (greedy) takes the inference
+  distribution's deterministic action (argmax for Categorical, the mean for a
+  diagonal Gaussian), as RLlib's ``GetActions`` connector does; ``explore=True``
+  samples the exploration distribution; Box actions go to the env as RLlib's
+  ``NormalizeAndClipActions`` sends them (``config.normalize_actions``: unsquashed
+  from [-1, 1] to the bounds; else ``config.clip_actions``: clipped).
 
 Episode ``i`` resets the env with ``seed + i`` and seeds torch's sampling with
 ``seed + i`` (in a forked RNG, so the caller's torch RNG state is untouched): the
@@ -265,69 +263,29 @@ def _jsonable(value: Any) -> Any:
 
 
 class _Actor:
-    """Acts for every agent mapped to one module: one batched forward pass per step."""
+    """Acts for every agent mapped to one module: one batched
+    ``MAPPGActorTorchRLModule.compute_actions`` call per step (the module's own
+    acting path, shared with deployed policies)."""
 
-    def __init__(self, module: Any, action_space: Any, explore: bool,
-                 normalize_actions: bool, clip_actions: bool):
-        from ray.rllib.utils.spaces.space_utils import get_base_struct_from_space
-
+    def __init__(self, module: Any, explore: bool, normalize_actions: bool,
+                 clip_actions: bool):
         self.module = module
-        self.explore = explore
-        self.stateful = module.is_stateful()
+        self.explore = bool(explore)
         self.normalize = bool(normalize_actions)
         self.clip = bool(clip_actions)
-        self.space_struct = get_base_struct_from_space(action_space)
-        if explore:
-            self.dist_cls = module.get_exploration_action_dist_cls()
-            self.forward = module.forward_exploration
-        else:
-            self.dist_cls = module.get_inference_action_dist_cls()
-            self.forward = module.forward_inference
 
     def initial_state(self) -> Any:
         return self.module.get_initial_state()
 
     def act(self, observations: list, states: list) -> Tuple[list, list]:
         """Env actions and next states for a list of agents' observations and states."""
-        import torch
-        import tree
-        from ray.rllib.core.columns import Columns
-        from ray.rllib.utils.spaces.space_utils import clip_action, unsquash_action
-
-        def batch(items: list, time_axis: bool) -> Any:
-            stacked = tree.map_structure(lambda *xs: np.stack(xs), *items)
-            return tree.map_structure(
-                lambda x: torch.from_numpy(x[:, None] if time_axis else x), stacked
-            )
-
-        inputs = {Columns.OBS: batch(observations, self.stateful)}
-        if self.stateful:
-            inputs[Columns.STATE_IN] = batch(states, False)
-        with torch.no_grad():
-            out = self.forward(inputs)
-            logits = out[Columns.ACTION_DIST_INPUTS]
-            if self.stateful:
-                logits = logits[:, 0]
-            dist = self.dist_cls.from_logits(logits)
-            if not self.explore:
-                dist = dist.to_deterministic()
-            actions = tree.map_structure(lambda t: t.cpu().numpy(), dist.sample())
-        if self.stateful:
-            state_out = tree.map_structure(lambda t: t.cpu().numpy(), out[Columns.STATE_OUT])
-            next_states = [tree.map_structure(lambda x, i=i: x[i], state_out)
-                           for i in range(len(observations))]
-        else:
-            next_states = states
-        env_actions = []
-        for i in range(len(observations)):
-            action = tree.map_structure(lambda x, i=i: x[i], actions)
-            # What RLlib's NormalizeAndClipActions connector sends to the env.
-            if self.normalize:
-                action = unsquash_action(action, self.space_struct)
-            elif self.clip:
-                action = clip_action(action, self.space_struct)
-            env_actions.append(action)
-        return env_actions, next_states
+        # Decentralised execution: only each agent's local observation is passed on.
+        local = np.stack([o["obs"] for o in observations])
+        h = np.stack([s["h"] for s in states])
+        actions, next_state = self.module.compute_actions(
+            local, {"h": h}, explore=self.explore,
+            normalize_actions=self.normalize, clip_actions=self.clip)
+        return list(actions), [{"h": row} for row in next_state["h"]]
 
 
 def evaluate_checkpoint(
@@ -450,9 +408,8 @@ def _run_episode(env, env_seed, agent_module, modules, actors, explore, config):
         for mid, group in by_module.items():
             actor = actors.get(mid)
             if actor is None:
-                space = env.get_action_space(group[0])
                 actor = actors[mid] = _Actor(
-                    modules[mid], space, explore,
+                    modules[mid], explore,
                     getattr(config, "normalize_actions", True),
                     getattr(config, "clip_actions", False),
                 )

@@ -164,7 +164,7 @@ def _box_actor(bias, normalize_actions, clip_actions):
     with torch.no_grad():  # greedy action = the Gaussian mean = the head's bias
         module._pi_head.weight.zero_()
         module._pi_head.bias.copy_(torch.tensor(bias))
-    actor = _Actor(module, act_space, False, normalize_actions, clip_actions)
+    actor = _Actor(module, False, normalize_actions, clip_actions)
     obs = [obs_space.sample() for _ in range(3)]
     actions, states = actor.act(obs, [actor.initial_state() for _ in obs])
     assert len(states) == 3 and states[0]["h"].shape == (8,)

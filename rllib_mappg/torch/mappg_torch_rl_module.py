@@ -133,6 +133,65 @@ class MAPPGActorTorchRLModule(TorchRLModule):
             Columns.STATE_OUT: {"h": h_last},
         }
 
+    def compute_actions(
+        self,
+        local_obs: Any,
+        state: Dict[str, Any],
+        *,
+        explore: bool = False,
+        normalize_actions: bool = True,
+        clip_actions: bool = False,
+    ) -> Tuple[np.ndarray, Dict[str, np.ndarray]]:
+        """One step for a batch of agents, from local observations only.
+
+        The one acting path outside the env runners (``rllib evaluate`` and a
+        deployed policy both call it), doing what RLlib's env-to-module and
+        module-to-env pipelines do for this module: a time axis of length 1,
+        ``forward_inference`` (greedy: the distribution's deterministic action,
+        argmax or the Gaussian mean) or ``forward_exploration`` (a sample), and the
+        action as ``NormalizeAndClipActions`` sends it to the env.
+
+        Args:
+            local_obs: [B, obs_dim] local observations (``obs["obs"]`` of the env
+                adapters; the global state is never needed to act).
+            state: ``{"h": [B, gru_hidden]}``, from :meth:`get_initial_state`
+                (stacked) at an episode start, then the returned state.
+            explore: False: greedy; True: sampled with torch's global RNG.
+            normalize_actions (True, RLlib's default): Box actions unsquashed from
+                [-1, 1] to the space's bounds; clip_actions (False): clipped to them
+                instead. Discrete actions pass unchanged.
+
+        Returns:
+            (actions [B, ...] as numpy, next state ``{"h": [B, gru_hidden]}``).
+        """
+        from ray.rllib.utils.spaces.space_utils import clip_action, unsquash_action
+
+        obs = torch.as_tensor(np.asarray(local_obs, dtype=np.float32))
+        h = torch.as_tensor(np.asarray(state["h"], dtype=np.float32))
+        if obs.ndim != 2 or h.ndim != 2 or obs.shape[0] != h.shape[0]:
+            raise ValueError(
+                f"compute_actions takes local_obs [B, obs_dim] and state['h'] [B, "
+                f"gru_hidden] for the same B; got {tuple(obs.shape)} and {tuple(h.shape)}."
+            )
+        batch = {Columns.OBS: {"obs": obs[:, None]}, Columns.STATE_IN: {"h": h}}
+        with torch.no_grad():
+            if explore:
+                out = self.forward_exploration(batch)
+                dist_cls = self.get_exploration_action_dist_cls()
+            else:
+                out = self.forward_inference(batch)
+                dist_cls = self.get_inference_action_dist_cls()
+            dist = dist_cls.from_logits(out[Columns.ACTION_DIST_INPUTS][:, 0])
+            if not explore:
+                dist = dist.to_deterministic()
+            actions = dist.sample().cpu().numpy()
+        if isinstance(self.action_space, gym.spaces.Box):
+            if normalize_actions:
+                actions = unsquash_action(actions, self.action_space)
+            elif clip_actions:
+                actions = clip_action(actions, self.action_space)
+        return actions, {"h": out[Columns.STATE_OUT]["h"].cpu().numpy()}
+
     def compute_aux_outputs(self, batch: Dict[str, Any]) -> Dict[str, torch.Tensor]:
         """Policy inputs from the observation branch and V_aux from the state branch.
 

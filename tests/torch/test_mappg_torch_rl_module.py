@@ -117,6 +117,51 @@ def test_aux_gru_step_uses_previous_observation_hidden_state():
             h = h.squeeze(0)
 
 
+def test_compute_actions_greedy_follows_the_sequence_forward_pass_step_by_step():
+    actor = make_actor(gym.spaces.Discrete(5))
+    seq = batch()
+    with torch.no_grad():
+        logits = actor.forward_inference(seq)[Columns.ACTION_DIST_INPUTS]
+    h = seq[Columns.STATE_IN]["h"].numpy()
+    state = {"h": h}
+    for t in range(T):
+        actions, state = actor.compute_actions(seq[Columns.OBS]["obs"][:, t].numpy(), state)
+        assert actions.shape == (B,)
+        np.testing.assert_array_equal(actions, logits[:, t].argmax(-1).numpy())
+    # After T single steps the GRU state is the sequence pass's final state.
+    with torch.no_grad():
+        final = actor.forward_inference(seq)[Columns.STATE_OUT]["h"].numpy()
+    np.testing.assert_allclose(state["h"], final, atol=1e-5)
+
+
+def test_compute_actions_scales_box_actions_and_samples_when_exploring():
+    space = gym.spaces.Box(np.array([0.0, -2.0, 10.0], np.float32),
+                           np.array([1.0, 2.0, 20.0], np.float32))
+    actor = make_actor(space)
+    obs = np.random.default_rng(0).normal(size=(B, OBS_DIM)).astype(np.float32)
+    h0 = np.zeros((B, 64), np.float32)
+    with torch.no_grad():
+        mean = actor.forward_inference(
+            {Columns.OBS: {"obs": torch.from_numpy(obs)[:, None]},
+             Columns.STATE_IN: {"h": torch.from_numpy(h0)}})[Columns.ACTION_DIST_INPUTS][:, 0, :3]
+    greedy, _ = actor.compute_actions(obs, {"h": h0})
+    expected = np.clip(space.low + (mean.numpy() + 1.0) * (space.high - space.low) / 2.0,
+                       space.low, space.high)
+    np.testing.assert_allclose(greedy, expected, rtol=1e-6)
+    raw, _ = actor.compute_actions(obs, {"h": h0}, normalize_actions=False)
+    np.testing.assert_allclose(raw, mean.numpy(), rtol=1e-6)
+    torch.manual_seed(1)
+    sampled, _ = actor.compute_actions(obs, {"h": h0}, explore=True)
+    assert np.all(sampled >= space.low) and np.all(sampled <= space.high)
+    assert not np.allclose(sampled, greedy)
+
+
+def test_compute_actions_names_the_shapes_it_needs():
+    actor = make_actor(gym.spaces.Discrete(5))
+    with pytest.raises(ValueError, match=r"local_obs \[B, obs_dim\]"):
+        actor.compute_actions(np.zeros(OBS_DIM), {"h": np.zeros((1, 64))})
+
+
 def test_actor_rejects_observations_without_state():
     with pytest.raises(ValueError, match="Dict"):
         MAPPGActorTorchRLModule(
