@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 import logging
 import time
-from typing import Any, Dict, Optional, Type
+from typing import Any, Dict, Optional, Tuple, Type
 
 import gymnasium as gym
 
@@ -34,6 +34,7 @@ from ray.rllib.utils.metrics import (
 
 from rllib_mappg.callbacks import TeamReturnCallback
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
+from rllib_mappg.envs import EnvOutputError, check_action_space
 from rllib_mappg.schedules import MD_ANNEAL_MODES, md_step_size
 from rllib_mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS, check_model_config
 
@@ -347,8 +348,14 @@ class MAPPGConfig(AlgorithmConfig):
                 else SeededMultiAgentEnvRunner
             )
         check_model_config(self._model_config if isinstance(self._model_config, dict) else {})
-        if not self.is_multi_agent and self.env is not None:
-            self._set_policies_from_env()
+        if self.env is not None:
+            if not self.is_multi_agent:
+                self._set_policies_from_env()
+            elif self.policy_mapping_fn not in (map_to_shared_policy, map_agent_to_own_module):
+                # With explicit multi_agent(...) and remote env runners the env is
+                # otherwise first built inside a runner actor, where a bad space ends
+                # in RLlib's IndexError in get_spaces instead of a clear message.
+                self._check_env_spaces()
         super().validate()
 
     def _check_unknown_keys(self) -> None:
@@ -403,8 +410,8 @@ class MAPPGConfig(AlgorithmConfig):
                 "learner's optimizers without a cross-learner all-reduce); use 0 or 1."
             )
 
-    def _set_policies_from_env(self) -> None:
-        """Derive one shared actor or one actor per agent from the env's agents."""
+    def _check_env_spaces(self) -> Tuple[list, Dict[str, gym.Space], Dict[str, gym.Space]]:
+        """Build the env once; its agents and spaces, checked for what MAPPG needs."""
         env = make_env_instance(self.env, self.env_config)
         try:
             agents = list(env.possible_agents)
@@ -420,6 +427,13 @@ class MAPPGConfig(AlgorithmConfig):
                     f"has {space}. Use the 'mpe'/'mamujoco' envs or wrap yours in "
                     "rllib_mappg.envs.GlobalStateMultiAgentEnv."
                 )
+        for aid, space in act_spaces.items():
+            check_action_space(space, aid, f"env {self.env!r}")
+        return agents, obs_spaces, act_spaces
+
+    def _set_policies_from_env(self) -> None:
+        """Derive one shared actor or one actor per agent from the env's agents."""
+        agents, obs_spaces, act_spaces = self._check_env_spaces()
         if self.share_policy:
             first = agents[0]
             for aid in agents[1:]:
@@ -478,6 +492,11 @@ class MAPPG(Algorithm):
             _uses_new_env_runners=True,
             _return_metrics=True,
         )
+        for item in episodes:
+            # A remote runner's bad env data (SeededMultiAgentEnvRunner.sample):
+            # stop with the adapter's message rather than train around it.
+            if isinstance(item, EnvOutputError):
+                raise item
         if not episodes:
             return
         self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)

@@ -3,13 +3,25 @@ fixed agent order."""
 
 from __future__ import annotations
 
-from typing import Any, Optional, Tuple
+from typing import Any, List, Optional, Tuple
 
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.utils.annotations import override
 
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.env_runners.seeding import make_seeder
+from rllib_mappg.envs.base import EnvOutputError
+
+
+def env_output_error_in(error: BaseException) -> Optional[EnvOutputError]:
+    """The EnvOutputError that caused ``error`` (RLlib wraps env errors), or None."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, EnvOutputError):
+            return error
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return None
 
 
 class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
@@ -29,6 +41,26 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
         super().__init__(config=config, **kwargs)
         self._sub_env_seeder = make_seeder(self)
         insert_agent_order(self._env_to_module)
+
+    @override(MultiAgentEnvRunner)
+    def sample(self, **kwargs) -> List[Any]:
+        """RLlib's ``sample``; a remote training runner hands an EnvOutputError back.
+
+        RLlib 2.61's actor manager terminates a remote runner on any exception in a
+        call, so the driver would see only "The actor died unexpectedly" (the env
+        adapter's message naming agent, key and step stays in the worker's log) and,
+        with ``restart_failed_env_runners`` (RLlib's default), train on with fresh
+        runners that meet the same bad data. Returned as the sample's only element,
+        the error reaches ``MAPPG.training_step``, which raises it at the driver.
+        The local runner and evaluation runners raise it as before.
+        """
+        try:
+            return super().sample(**kwargs)
+        except Exception as e:
+            bad = env_output_error_in(e)
+            if bad is None or self.worker_index == 0 or self.config.in_evaluation:
+                raise
+            return [bad]
 
     @override(MultiAgentEnvRunner)
     def _try_env_reset(self, *, seed: Optional[int] = None,

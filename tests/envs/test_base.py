@@ -230,3 +230,45 @@ def test_unsupported_action_space_fails_at_validate():
     config = MAPPGConfig().environment("test_base_multibinary")
     with pytest.raises(ValueError, match=r"'a0' .* MultiBinary\(3\), which MAPPG's actor cannot serve"):
         config.validate()
+
+
+def test_unsupported_action_space_fails_at_validate_with_explicit_multi_agent():
+    # With multi_agent(...) set by the user, validate() used not to build the env, and
+    # remote env runners then failed with RLlib's IndexError in get_spaces.
+    config = (
+        MAPPGConfig()
+        .environment("test_base_multibinary")
+        .env_runners(num_env_runners=1)
+        .multi_agent(policies={"p"}, policy_mapping_fn=lambda aid, *args, **kwargs: "p")
+    )
+    with pytest.raises(ValueError, match=r"'a0' .* MultiBinary\(3\), which MAPPG's actor cannot serve"):
+        config.validate()
+
+
+def _nan_obs_at_step_3_env(env_config):
+    bad = {(3, "a1", "obs"): np.array([0.0, np.nan, 0.0], np.float32)}
+    return GlobalStateMultiAgentEnv(FakeParallel(bad=bad))
+
+
+register_env("test_base_nan_obs", _nan_obs_at_step_3_env)
+
+
+@pytest.mark.parametrize("num_env_runners,lean", [(0, True), (1, True), (1, False)],
+                         ids=["local_runner", "remote_runner", "remote_stock_runner"])
+def test_bad_env_output_stops_training_with_its_message(num_env_runners, lean):
+    # Remote: RLlib's actor manager kills a runner on any error, so the driver saw only
+    # "The actor died unexpectedly" and, with restart_failed_env_runners (RLlib's
+    # default, kept here), trained on. The run must stop with the adapter's message.
+    config = (
+        MAPPGConfig()
+        .environment("test_base_nan_obs")
+        .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=1)
+        .training(train_batch_size_per_learner=20, num_epochs=1, use_lean_env_runner=lean)
+        .rl_module(model_config={"gru_hidden": 8, "hidden": [8], "input_size": 8})
+    )
+    algo = config.build_algo()
+    try:
+        with pytest.raises(Exception, match=r"\('obs'\) of agent 'a1' at episode step 3 "):
+            algo.train()
+    finally:
+        algo.stop()
