@@ -1,4 +1,4 @@
-"""MAPPG (Multi-agent Phasic Policy Gradient) and MAPPO for Ray RLlib.
+"""MAPPG (Multi-agent Phasic Policy Gradient), MAPPO and MADDPG for Ray RLlib.
 
 Importing the package registers the envs ``"mpe"`` and ``"mamujoco"`` with Ray
 Tune, so a checkpoint can be restored in a fresh process with only this package
@@ -6,6 +6,7 @@ imported (RLlib unpickles the config, which imports this module).
 """
 
 from rllib_mappg.envs import register_envs
+from rllib_mappg.maddpg import MADDPG, MADDPGConfig
 from rllib_mappg.mappg import MAPPG, MAPPO, MAPPGConfig, MAPPOConfig
 
 register_envs()
@@ -17,9 +18,11 @@ def _register_algorithms() -> None:
 
     register_trainable("MAPPG", MAPPG)
     register_trainable("MAPPO", MAPPO)
+    register_trainable("MADDPG", MADDPG)
 
 
 _register_algorithms()
 
-__all__ = ["MAPPG", "MAPPO", "MAPPGConfig", "MAPPOConfig", "register_envs"]
+__all__ = ["MADDPG", "MADDPGConfig", "MAPPG", "MAPPO", "MAPPGConfig", "MAPPOConfig",
+           "register_envs"]
 __version__ = "0.1.0"

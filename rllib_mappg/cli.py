@@ -23,15 +23,15 @@ from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to
 #: Keys of one experiment in a tuned-example file.
 EXPERIMENT_KEYS = ("run", "env", "stop", "config", "num_samples")
 #: Algorithms ``run:`` may name.
-RUNNABLE = ("MAPPG", "MAPPO")
+RUNNABLE = ("MAPPG", "MAPPO", "MADDPG")
 DEFAULT_STORAGE = "~/ray_results"
 DEFAULT_CHECKPOINT_FREQ = 10
 
 
 def _algo_classes() -> Dict[str, type]:
-    from rllib_mappg import MAPPG, MAPPO
+    from rllib_mappg import MADDPG, MAPPG, MAPPO
 
-    return {"MAPPG": MAPPG, "MAPPO": MAPPO}
+    return {"MAPPG": MAPPG, "MAPPO": MAPPO, "MADDPG": MADDPG}
 
 
 def load_experiments(path: str) -> Dict[str, Dict[str, Any]]:
@@ -147,12 +147,27 @@ def iteration_line(result: Dict[str, Any]) -> str:
 
     env = result.get("env_runners", {})
     mappg = result.get("mappg", {})
+    maddpg = result.get("maddpg")
     parts = [
         f"iter {result.get('training_iteration', '?'):>4}",
         f"env steps {int(result.get('num_env_steps_sampled_lifetime', 0)):>9}",
         f"team return {_fmt(env.get(TEAM_RETURN_KEY)):>8}",
         f"(sum over agents {_fmt(env.get('episode_return_mean'))})",
         f"ep len {_fmt(env.get('episode_len_mean'), '.0f')}",
+    ]
+    if maddpg is not None:
+        critic = result.get("learners", {}).get("shared_critic", {})
+        parts += [
+            f"{_fmt(maddpg.get('env_steps_per_s'), '.0f')} steps/s",
+            f"sample {_fmt(maddpg.get('sample_time_s'), '.2f')}s",
+            f"updates {_fmt(maddpg.get('updates'), '.0f')} in "
+            f"{_fmt(maddpg.get('update_time_s'), '.2f')}s",
+            f"buffer {_fmt(maddpg.get('buffer_size'), '.0f')}",
+            f"critic_loss {_fmt(critic.get('critic_loss'), '.4f')} "
+            f"actor_loss {_fmt(critic.get('actor_loss'), '.4f')}",
+        ]
+        return " | ".join(parts)
+    parts += [
         f"{_fmt(mappg.get('env_steps_per_s'), '.0f')} steps/s",
         f"sample {_fmt(mappg.get('sample_time_s'), '.2f')}s",
         f"policy {_fmt(mappg.get('policy_phase_time_s'), '.2f')}s",

@@ -101,7 +101,8 @@ def _not_a_checkpoint(p: Path, missing: str) -> ValueError:
 
 
 def _read_checkpoint(path: Any) -> Tuple[Path, type, Any]:
-    """(checkpoint dir, algorithm class, config) of an MAPPG/MAPPO checkpoint."""
+    """(checkpoint dir, algorithm class, config) of a MAPPG/MAPPO/MADDPG checkpoint."""
+    from rllib_mappg.maddpg import MADDPG
     from rllib_mappg.mappg import MAPPG
 
     p = _checkpoint_dir(path)
@@ -130,12 +131,13 @@ def _read_checkpoint(path: Any) -> Tuple[Path, type, Any]:
             f"Cannot read {p / _CTOR_FILE} ({type(e).__name__}: {e}); was the checkpoint "
             "written with another Python, Ray or rllib_mappg version?"
         ) from None
-    if not (isinstance(algo_cls, type) and issubclass(algo_cls, MAPPG)):
+    if not (isinstance(algo_cls, type) and issubclass(algo_cls, (MAPPG, MADDPG))):
         name = getattr(algo_cls, "__name__", repr(algo_cls))
         module = getattr(algo_cls, "__module__", "?")
         raise ValueError(
-            f"{p} is a checkpoint of {name} ({module}.{name}), not of MAPPG or MAPPO; "
-            "this evaluator only runs MAPPG/MAPPO checkpoints. For other algorithms use "
+            f"{p} is a checkpoint of {name} ({module}.{name}), not of MAPPG, MAPPO or "
+            "MADDPG; this evaluator only runs this package's checkpoints. For other "
+            "algorithms use "
             f"ray.rllib.algorithms.algorithm.Algorithm.from_checkpoint({str(p)!r}).evaluate()."
         )
     default = algo_cls.get_default_config()
@@ -157,7 +159,7 @@ def load_checkpoint_config(path: Any):
         FileNotFoundError: ``path`` does not exist.
         ValueError: ``path`` is not an RLlib algorithm checkpoint directory (the
             message names the missing file), or it is one of another algorithm
-            than MAPPG/MAPPO (the message names that class).
+            than MAPPG/MAPPO/MADDPG (the message names that class).
     """
     return _read_checkpoint(path)[2]
 
@@ -178,7 +180,7 @@ def _module_ids(p: Path) -> list[str]:
 
 
 def load_actor_modules(path: Any) -> Dict[str, Any]:
-    """Every actor module of a MAPPG/MAPPO checkpoint, by module id (critic excluded).
+    """Every actor module of a MAPPG/MAPPO/MADDPG checkpoint, by module id (critic excluded).
 
     Each one comes from ``RLModule.from_checkpoint(<path>/learner_group/learner/
     rl_module/<module_id>)``, the learner's copy of the weights (the newest ones).
@@ -281,11 +283,15 @@ class _Actor:
         """Env actions and next states for a list of agents' observations and states."""
         # Decentralised execution: only each agent's local observation is passed on.
         local = np.stack([o["obs"] for o in observations])
-        h = np.stack([s["h"] for s in states])
+        state = ({k: np.stack([s[k] for s in states]) for k in states[0]}
+                 if states and states[0] else {})
         actions, next_state = self.module.compute_actions(
-            local, {"h": h}, explore=self.explore,
+            local, state, explore=self.explore,
             normalize_actions=self.normalize, clip_actions=self.clip)
-        return list(actions), [{"h": row} for row in next_state["h"]]
+        if not next_state:  # a feed-forward actor (MADDPG)
+            return list(actions), [{} for _ in observations]
+        return list(actions), [{k: v[i] for k, v in next_state.items()}
+                               for i in range(len(observations))]
 
 
 def evaluate_checkpoint(
@@ -296,7 +302,7 @@ def evaluate_checkpoint(
     env_config: Optional[Mapping[str, Any]] = None,
     seed: int = 0,
 ) -> Dict[str, Any]:
-    """Runs ``episodes`` full episodes of a MAPPG/MAPPO checkpoint in this process.
+    """Runs ``episodes`` full episodes of a MAPPG/MAPPO/MADDPG checkpoint in this process.
 
     Args:
         path: The algorithm checkpoint directory (``algo.save_to_path`` or Tune's
@@ -548,7 +554,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 if __name__ == "__main__":  # python -m rllib_mappg.evaluation CHECKPOINT ...
     _parser = argparse.ArgumentParser(prog="python -m rllib_mappg.evaluation",
-                                      description="Evaluate a MAPPG/MAPPO checkpoint.")
+                                      description="Evaluate a MAPPG/MAPPO/MADDPG checkpoint.")
     add_evaluate_arguments(_parser)
     _args = _parser.parse_args()
     try:

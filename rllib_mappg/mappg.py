@@ -10,18 +10,14 @@ section numbers in this package's comments refer to it).
 
 from __future__ import annotations
 
-import difflib
 import logging
 import time
-from typing import Any, Dict, Optional, Tuple, Type
-
-import gymnasium as gym
+from typing import Any, Dict, Optional, Type
 
 from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
-from ray.rllib.env.env_runner_group import EnvRunnerGroup
 from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import (
@@ -33,8 +29,16 @@ from ray.rllib.utils.metrics import (
 )
 
 from rllib_mappg.callbacks import TeamReturnCallback
-from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
-from rllib_mappg.envs import EnvOutputError, check_action_space
+from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
+from rllib_mappg.algorithm_common import LocalEvaluationMixin, raise_env_output_errors
+from rllib_mappg.multi_agent_config import (  # noqa: F401 (re-exported)
+    CRITIC_MODULE_ID,
+    SHARED_POLICY_ID,
+    MultiAgentEnvConfigMixin,
+    make_env_instance,
+    map_agent_to_own_module,
+    map_to_shared_policy,
+)
 from rllib_mappg.schedules import MD_ANNEAL_MODES, md_step_size
 from rllib_mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS, check_model_config
 
@@ -42,10 +46,6 @@ logger = logging.getLogger(__name__)
 
 AUX_KL_MODES = ("mirror_descent", "ppg")
 AUX_OPTIMIZER_MODES = ("separate", "shared")
-SHARED_POLICY_ID = "shared_policy"
-#: ModuleID of the centralised critic inside the learner's MultiRLModule (learner only:
-#: env runners never hold it).
-CRITIC_MODULE_ID = "shared_critic"
 #: Train-batch column of a recurrent critic's GRU state at each sequence start
 #: ([B, critic_gru_hidden]), written by ``CentralisedCriticGAE``.
 CRITIC_STATE_IN = "critic_state_in"
@@ -53,34 +53,7 @@ CRITIC_STATE_IN = "critic_state_in"
 MAPPG_RESULTS = "mappg"
 
 
-def map_to_shared_policy(agent_id, episode=None, **kwargs) -> str:
-    """Policy mapping for ``share_policy=True``: every agent uses one actor."""
-    return SHARED_POLICY_ID
-
-
-def map_agent_to_own_module(agent_id, episode=None, **kwargs) -> str:
-    """Policy mapping for ``share_policy=False``: one actor per agent, named after it."""
-    return str(agent_id)
-
-
-def make_env_instance(env: Any, env_config: Dict[str, Any]):
-    """One env instance, as an env runner would make it, from a name registered with
-    ``ray.tune.register_env``, a gymnasium id or an env class (the config's ``env``)."""
-    from ray.rllib.env.env_context import EnvContext
-    from ray.tune.registry import ENV_CREATOR, _global_registry
-
-    context = EnvContext(dict(env_config or {}), worker_index=0)
-    if isinstance(env, str):
-        if _global_registry.contains(ENV_CREATOR, env):
-            return _global_registry.get(ENV_CREATOR, env)(context)
-        raise ValueError(
-            f"Unknown env {env!r}: register it with ray.tune.registry.register_env, or "
-            "use one of this package's envs, 'mpe' or 'mamujoco'."
-        )
-    return env(context)
-
-
-class MAPPGConfig(AlgorithmConfig):
+class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
     """Configuration of MAPPG (and, with ``use_aux_phase=False``, of MAPPO).
 
     Policy phase (MAPPO; defaults from marlbenchmark/on-policy's MPE scripts):
@@ -241,21 +214,6 @@ class MAPPGConfig(AlgorithmConfig):
         return self
 
     @override(AlgorithmConfig)
-    def update_from_dict(self, config_dict: Dict[str, Any]) -> "MAPPGConfig":
-        # YAML files and Tune param_spaces write the networks' options as
-        # `model_config: {...}`; AlgorithmConfig would try to set its read-only
-        # property. Merge them into the module config instead.
-        config_dict = dict(config_dict)
-        model_config = config_dict.pop("model_config", None)
-        super().update_from_dict(config_dict)
-        if model_config is not None:
-            if not isinstance(model_config, dict):
-                raise ValueError(f"model_config must be a mapping, got {model_config!r}.")
-            current = self._model_config if isinstance(self._model_config, dict) else {}
-            self.rl_module(model_config={**current, **model_config})
-        return self
-
-    @override(AlgorithmConfig)
     def get_default_rl_module_spec(self) -> RLModuleSpec:
         from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
 
@@ -325,54 +283,10 @@ class MAPPGConfig(AlgorithmConfig):
     def validate(self) -> None:
         self._check_unknown_keys()
         self._check_mappg_options()
-        # use_lean_env_runner picks the lean or the stock multi-agent env runner
-        # (a custom env_runner_cls of any other class is left alone).
-        from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
-
-        if not isinstance(self.use_lean_env_runner, bool):
-            raise ValueError(
-                "Invalid MAPPG config: use_lean_env_runner must be a bool, got "
-                f"{self.use_lean_env_runner!r}."
-            )
-        threads = self.torch_threads_per_learner
-        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
-                                    or threads < 1):
-            raise ValueError(
-                "Invalid MAPPG config: torch_threads_per_learner must be None or an int "
-                f">= 1, got {threads!r}."
-            )
-        if self.env_runner_cls in (None, MultiAgentEnvRunner, SeededMultiAgentEnvRunner,
-                                   LeanMultiAgentEnvRunner):
-            self.env_runner_cls = (
-                LeanMultiAgentEnvRunner if self.use_lean_env_runner
-                else SeededMultiAgentEnvRunner
-            )
+        self._check_sampling_options()
         check_model_config(self._model_config if isinstance(self._model_config, dict) else {})
-        if self.env is not None:
-            if not self.is_multi_agent:
-                self._set_policies_from_env()
-            elif self.policy_mapping_fn not in (map_to_shared_policy, map_agent_to_own_module):
-                # With explicit multi_agent(...) and remote env runners the env is
-                # otherwise first built inside a runner actor, where a bad space ends
-                # in RLlib's IndexError in get_spaces instead of a clear message.
-                self._check_env_spaces()
+        self._set_policies_and_check_env()
         super().validate()
-
-    def _check_unknown_keys(self) -> None:
-        # AlgorithmConfig.update_from_dict() sets any key it is given, so a typo in a
-        # YAML file or a Tune param_space would otherwise be silently ignored.
-        # "class" is set by AlgorithmConfig.from_state().
-        known = set(vars(type(self)())) | {"class"}
-        unknown = sorted(k for k in vars(self) if k not in known and not k.startswith("_"))
-        if unknown:
-            hints = []
-            for key in unknown:
-                close = difflib.get_close_matches(key, sorted(known), n=1)
-                hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
-            raise ValueError(
-                f"Unknown {type(self).__name__} config key(s): {', '.join(hints)}. "
-                "See README.md's options table or MAPPGConfig's docstring."
-            )
 
     def _check_mappg_options(self) -> None:
         def bad(msg: str) -> None:
@@ -410,52 +324,6 @@ class MAPPGConfig(AlgorithmConfig):
                 "learner's optimizers without a cross-learner all-reduce); use 0 or 1."
             )
 
-    def _check_env_spaces(self) -> Tuple[list, Dict[str, gym.Space], Dict[str, gym.Space]]:
-        """Build the env once; its agents and spaces, checked for what MAPPG needs."""
-        env = make_env_instance(self.env, self.env_config)
-        try:
-            agents = list(env.possible_agents)
-            obs_spaces = {a: env.get_observation_space(a) for a in agents}
-            act_spaces = {a: env.get_action_space(a) for a in agents}
-        finally:
-            env.close()
-        for aid, space in obs_spaces.items():
-            if not (isinstance(space, gym.spaces.Dict) and {"obs", "state"} <= set(space.spaces)):
-                raise ValueError(
-                    f"MAPPG needs every agent's observation to be Dict(obs=..., state=...) "
-                    f"carrying the env's global state; agent {aid!r} of env {self.env!r} "
-                    f"has {space}. Use the 'mpe'/'mamujoco' envs or wrap yours in "
-                    "rllib_mappg.envs.GlobalStateMultiAgentEnv."
-                )
-        for aid, space in act_spaces.items():
-            check_action_space(space, aid, f"env {self.env!r}")
-        return agents, obs_spaces, act_spaces
-
-    def _set_policies_from_env(self) -> None:
-        """Derive one shared actor or one actor per agent from the env's agents."""
-        agents, obs_spaces, act_spaces = self._check_env_spaces()
-        if self.share_policy:
-            first = agents[0]
-            for aid in agents[1:]:
-                if act_spaces[aid] != act_spaces[first]:
-                    raise ValueError(
-                        f"share_policy=True needs identical action spaces, but {first!r} "
-                        f"has {act_spaces[first]} and {aid!r} has {act_spaces[aid]}. Set "
-                        "share_policy: False."
-                    )
-                if obs_spaces[aid] != obs_spaces[first]:
-                    raise ValueError(
-                        f"share_policy=True needs identical observation spaces, but "
-                        f"{first!r} has {obs_spaces[first]['obs']} and {aid!r} has "
-                        f"{obs_spaces[aid]['obs']}. Set env_config pad_observations: True "
-                        "and agent_id_in_obs: True (MAPPO's rule), or share_policy: False."
-                    )
-            self.multi_agent(policies={SHARED_POLICY_ID}, policy_mapping_fn=map_to_shared_policy)
-        else:
-            # A list, not a set: RLlib builds (and seeds) the modules in this order,
-            # and a set of strings iterates in a per-process (hash) order.
-            self.multi_agent(policies=list(agents), policy_mapping_fn=map_agent_to_own_module)
-
 
 class MAPPOConfig(MAPPGConfig):
     """MAPPGConfig with the auxiliary phase off: plain MAPPO from the same code."""
@@ -465,7 +333,7 @@ class MAPPOConfig(MAPPGConfig):
         self.use_aux_phase = False
 
 
-class MAPPG(Algorithm):
+class MAPPG(LocalEvaluationMixin, Algorithm):
     """MAPPG on RLlib's new API stack.
 
     ``training_step``: sample episodes with the multi-agent env runners, run the
@@ -492,11 +360,7 @@ class MAPPG(Algorithm):
             _uses_new_env_runners=True,
             _return_metrics=True,
         )
-        for item in episodes:
-            # A remote runner's bad env data (SeededMultiAgentEnvRunner.sample):
-            # stop with the adapter's message rather than train around it.
-            if isinstance(item, EnvOutputError):
-                raise item
+        raise_env_output_errors(episodes)
         if not episodes:
             return
         self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
@@ -553,34 +417,6 @@ class MAPPG(Algorithm):
         }
         for key, value in figures.items():
             self.metrics.log_value((MAPPG_RESULTS, key), value, window=1)
-
-    @override(Algorithm)
-    def evaluate(self, parallel_train_future=None) -> Dict[str, Any]:
-        """RLlib's ``evaluate()``, also where no evaluation runners were configured.
-
-        RLlib evaluates on the training group's local env runner when there is no
-        evaluation group, but with remote env runners (every tuned example) that
-        runner has no env, so ``Algorithm.from_checkpoint(path).evaluate()`` failed.
-        The first such call builds a local evaluation env runner from
-        ``evaluation_config`` (so a user's settings apply); training runs that never
-        evaluate pay nothing for it.
-        """
-        if self.eval_env_runner_group is None and getattr(self.env_runner, "env", None) is None:
-            _, env_creator = self._get_env_id_and_creator(
-                self.evaluation_config.env, self.evaluation_config)
-            # Only reached with evaluation_num_env_runners == 0 (RLlib builds the
-            # group itself otherwise), so this group is its local runner alone.
-            self.eval_env_runner_group = EnvRunnerGroup(
-                env_creator=env_creator,
-                validate_env=None,
-                default_policy_class=self.get_default_policy_class(self.config),
-                config=self.evaluation_config,
-                logdir=self.logdir,
-                tune_trial_id=self.trial_id,
-                local_env_runner=True,
-                pg_offset=self.config.num_env_runners,
-            )
-        return super().evaluate(parallel_train_future)
 
 
 class MAPPO(MAPPG):

@@ -1,0 +1,355 @@
+"""MADDPG (Lowe et al. 2017) on the package's envs and env runners: config and
+algorithm.
+
+Decentralised deterministic actors on local observations (Gumbel-softmax for
+Discrete actions, tanh + Gaussian exploration noise for Box actions), one
+centralised critic Q_i(s, a_1..a_n) on the global state and the joint action, target
+networks with Polyak averaging, and a replay buffer of joint transitions. The
+MAPPG paper's MADDPG baseline follows EPyMARL; the defaults here are EPyMARL's
+``src/config/algs/maddpg.yaml`` values except the actor's width (the paper's
+footnote 1: 2 x 400; see ``tuned_examples/maddpg_*.yaml``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Dict, List, Optional, Type
+
+import gymnasium as gym
+from ray.rllib.algorithms.algorithm import Algorithm
+from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
+from ray.rllib.utils.annotations import override
+from ray.rllib.utils.metrics import (
+    ENV_RUNNER_RESULTS,
+    LEARNER_RESULTS,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME,
+)
+
+from rllib_mappg.callbacks import TeamReturnCallback
+from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
+from rllib_mappg.algorithm_common import LocalEvaluationMixin, raise_env_output_errors
+from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID, MultiAgentEnvConfigMixin
+from rllib_mappg.replay_buffers import (
+    JointTransitionBuffer,
+    action_dim,
+    episodes_to_joint_transitions,
+)
+from rllib_mappg.torch.maddpg_torch_rl_module import MADDPG_MODEL_DEFAULTS, maddpg_model_config
+
+#: Top-level key of MADDPG's own per-iteration figures in the result dict.
+MADDPG_RESULTS = "maddpg"
+#: Algorithm-state key of the replay buffer (with ``store_buffer_in_checkpoints``).
+REPLAY_BUFFER_STATE = "maddpg_replay_buffer"
+
+
+class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
+    """Config for :class:`MADDPG`.
+
+    Sampling and updates (units: env steps = joint steps of all agents):
+        env_steps_per_iteration (1600): env steps sampled per training iteration,
+            over all env runners (2 x 32 envs x 25 steps).
+        updates_per_iteration (64): gradient steps (critic, then actors, then the
+            targets' Polyak step) per iteration once ``learning_starts`` is reached;
+            64 per 1600 steps is EPyMARL's one update per 25-step episode.
+        train_batch_size_per_learner (400): joint transitions per gradient step,
+            drawn uniformly from the buffer (EPyMARL: 16 episodes x 25 steps).
+        learning_starts (400): env steps in the buffer before the first update.
+        replay_buffer_capacity (1_250_000): joint transitions kept (EPyMARL: 50,000
+            episodes x 25 steps); the oldest go first.
+        store_buffer_in_checkpoints (False): also save the buffer's contents in
+            checkpoints (large: up to capacity rows), so a restored run resumes
+            with it instead of refilling from empty.
+        seed: also seeds the buffer's sampling.
+
+    Losses:
+        lr (5e-4): Adam step size of the actors and of the critic (EPyMARL).
+        gamma (0.99), tau (0.01): Polyak rate of the target networks.
+        grad_clip (10.0): global-norm clip per optimizer (EPyMARL's grad_norm_clip).
+        reg (0.001): weight of mean(raw actor outputs^2) in the actor loss
+            (EPyMARL's logit regulariser).
+        gumbel_temperature (1.0): of the straight-through Gumbel-softmax through
+            which the actor loss reaches Discrete actors.
+        standardise_rewards (True): rewards standardised by a running mean/std.
+        exploration_noise_std (0.1) -> exploration_noise_final_std (0.1) over
+            exploration_noise_anneal_timesteps (1_000_000) env steps, linearly:
+            std of the Gaussian noise on Box actions in [-1, 1] units (before
+            scaling to the space). Discrete actors explore by sampling their
+            categorical (the forward value of a hard Gumbel-softmax sample).
+
+    Actors and env runners: share_policy (True; one actor for all agents, as the
+    paper does on MPE; False: one actor per agent), ``model_config`` keys
+    ``actor_hidden`` ([400, 400]), ``critic_hidden`` ([128, 128]), ``activation``
+    ("relu"); use_lean_env_runner (True) and torch_threads_per_learner (1) as
+    ``MAPPGConfig``. One learner (``num_learners`` 0 or 1).
+    """
+
+    def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
+        super().__init__(algo_class=algo_class or MADDPG)
+        self.lr = 5e-4
+        self.gamma = 0.99
+        self.grad_clip = 10.0
+        self.grad_clip_by = "global_norm"
+        self.train_batch_size_per_learner = 400
+        self.rollout_fragment_length = "auto"
+        self.num_env_runners = 2
+        self.num_envs_per_env_runner = 32
+        self.num_cpus_per_env_runner = 0.5
+        self.env_runner_cls = LeanMultiAgentEnvRunner
+        self.use_lean_env_runner = True
+        self.torch_threads_per_learner = 1
+        self.callbacks_class = TeamReturnCallback
+        self._model_config = {}
+        self.share_policy = True
+        self.env_steps_per_iteration = 1600
+        self.updates_per_iteration = 64
+        self.learning_starts = 400
+        self.replay_buffer_capacity = 1_250_000
+        self.store_buffer_in_checkpoints = False
+        self.tau = 0.01
+        self.reg = 0.001
+        self.gumbel_temperature = 1.0
+        self.standardise_rewards = True
+        self.exploration_noise_std = 0.1
+        self.exploration_noise_final_std = 0.1
+        self.exploration_noise_anneal_timesteps = 1_000_000
+
+    @override(AlgorithmConfig)
+    def training(
+        self,
+        *,
+        share_policy: bool = NotProvided,
+        env_steps_per_iteration: int = NotProvided,
+        updates_per_iteration: int = NotProvided,
+        learning_starts: int = NotProvided,
+        replay_buffer_capacity: int = NotProvided,
+        store_buffer_in_checkpoints: bool = NotProvided,
+        tau: float = NotProvided,
+        reg: float = NotProvided,
+        gumbel_temperature: float = NotProvided,
+        standardise_rewards: bool = NotProvided,
+        exploration_noise_std: float = NotProvided,
+        exploration_noise_final_std: float = NotProvided,
+        exploration_noise_anneal_timesteps: int = NotProvided,
+        use_lean_env_runner: bool = NotProvided,
+        torch_threads_per_learner: Optional[int] = NotProvided,
+        **kwargs,
+    ) -> "MADDPGConfig":
+        """Sets MADDPG's training options (see the class docstring for each one)."""
+        super().training(**kwargs)
+        for key, value in dict(locals()).items():
+            if key not in ("self", "kwargs", "__class__") and value is not NotProvided:
+                setattr(self, key, value)
+        return self
+
+    @property
+    @override(AlgorithmConfig)
+    def total_train_batch_size(self) -> int:
+        # RLlib sizes rollout fragments ("auto") from this: one iteration's sample.
+        return int(self.env_steps_per_iteration)
+
+    def noise_std(self, env_steps: float) -> float:
+        """Exploration noise std after ``env_steps`` (linear schedule)."""
+        frac = min(1.0, max(0.0, env_steps / max(1, self.exploration_noise_anneal_timesteps)))
+        return self.exploration_noise_std + frac * (
+            self.exploration_noise_final_std - self.exploration_noise_std)
+
+    @override(AlgorithmConfig)
+    def validate(self) -> None:
+        self._check_unknown_keys()
+        self._check_maddpg_options()
+        self._check_sampling_options()
+        maddpg_model_config(self._model_config if isinstance(self._model_config, dict) else {})
+        self._set_policies_and_check_env()
+        super().validate()
+
+    def _check_maddpg_options(self) -> None:
+        def bad(msg: str) -> None:
+            raise ValueError(f"Invalid MADDPG config: {msg}")
+
+        for key in ("env_steps_per_iteration", "updates_per_iteration",
+                    "train_batch_size_per_learner", "replay_buffer_capacity"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (
+                    0 if key == "updates_per_iteration" else 1):
+                bad(f"{key} must be an int >= {0 if key == 'updates_per_iteration' else 1}, "
+                    f"got {value!r}.")
+        if isinstance(self.learning_starts, bool) or not isinstance(self.learning_starts, int) \
+                or self.learning_starts < 0:
+            bad(f"learning_starts must be an int >= 0, got {self.learning_starts!r}.")
+        if not 0.0 < float(self.tau) <= 1.0:
+            bad(f"tau must be in (0, 1], got {self.tau}.")
+        if not float(self.gumbel_temperature) > 0:
+            bad(f"gumbel_temperature must be > 0, got {self.gumbel_temperature}.")
+        if float(self.reg) < 0:
+            bad(f"reg must be >= 0, got {self.reg}.")
+        for key in ("exploration_noise_std", "exploration_noise_final_std"):
+            if not float(getattr(self, key)) > 0:
+                bad(f"{key} must be > 0 (the noise's log-std is its log), got "
+                    f"{getattr(self, key)}.")
+        for key in ("standardise_rewards", "store_buffer_in_checkpoints", "share_policy"):
+            if not isinstance(getattr(self, key), bool):
+                bad(f"{key} must be a bool, got {getattr(self, key)!r}.")
+        if self.num_learners > 1:
+            bad("num_learners > 1 is not supported yet; use 0 or 1.")
+
+    @override(AlgorithmConfig)
+    def get_default_rl_module_spec(self) -> RLModuleSpec:
+        from rllib_mappg.torch.maddpg_torch_rl_module import MADDPGActorTorchRLModule
+
+        return RLModuleSpec(module_class=MADDPGActorTorchRLModule)
+
+    @override(AlgorithmConfig)
+    def get_default_learner_class(self):
+        from rllib_mappg.torch.maddpg_torch_learner import MADDPGTorchLearner
+
+        return MADDPGTorchLearner
+
+    @property
+    @override(AlgorithmConfig)
+    def _model_config_auto_includes(self) -> Dict[str, Any]:
+        return super()._model_config_auto_includes | MADDPG_MODEL_DEFAULTS
+
+    def agent_layout(self, spaces: Optional[Dict[str, Any]] = None):
+        """(agent ids in the critic's order, their module ids, action spaces)."""
+        from rllib_mappg.connectors.agent_order import agent_order
+
+        agents, _, act_spaces = self._check_env_spaces()
+        ordered = agent_order(agents)
+        modules = [self.policy_mapping_fn(a, None) for a in ordered]
+        return ordered, modules, [act_spaces[a] for a in ordered]
+
+    @override(AlgorithmConfig)
+    def get_multi_rl_module_spec(self, *, env=None, spaces=None, inference_only=False,
+                                 **kwargs) -> MultiRLModuleSpec:
+        spec = super().get_multi_rl_module_spec(
+            env=env, spaces=spaces, inference_only=inference_only, **kwargs
+        )
+        # The critic is learner-only: env runners (inference_only) never build it.
+        if not inference_only and CRITIC_MODULE_ID not in spec.rl_module_specs:
+            from rllib_mappg.torch.maddpg_torch_rl_module import MADDPGCriticTorchRLModule
+
+            _, _, act_spaces = self.agent_layout()
+            actor_spec = next(iter(spec.rl_module_specs.values()))
+            state_space = actor_spec.observation_space["state"]
+            spec.add_modules({
+                CRITIC_MODULE_ID: RLModuleSpec(
+                    module_class=MADDPGCriticTorchRLModule,
+                    observation_space=state_space,
+                    action_space=actor_spec.action_space,
+                    model_config={
+                        **self.model_config,
+                        "state_dim": int(math.prod(state_space.shape)),
+                        "action_dims": [action_dim(s) for s in act_spaces],
+                        "num_agents": len(act_spaces),
+                    },
+                    learner_only=True,
+                )
+            })
+        return spec
+
+
+class MADDPG(LocalEvaluationMixin, Algorithm):
+    """MADDPG on RLlib's new API stack.
+
+    ``training_step``: sample ``env_steps_per_iteration`` env steps with the
+    multi-agent env runners, add them to the joint replay buffer, and once it holds
+    ``learning_starts`` steps run ``updates_per_iteration`` updates of
+    ``MADDPGTorchLearner.maddpg_update`` on uniformly drawn batches; then set the
+    exploration noise and sync the actors' weights to the env runners. Figures land
+    in ``result["maddpg"]``, losses in ``result["learners"]["shared_critic"]``.
+    """
+
+    @classmethod
+    @override(Algorithm)
+    def get_default_config(cls) -> MADDPGConfig:
+        return MADDPGConfig()
+
+    @override(Algorithm)
+    def setup(self, config) -> None:
+        super().setup(config)
+        cfg = self.config
+        self._agents, self._agent_modules, spaces = cfg.agent_layout()
+        self._action_dims = [action_dim(s) for s in spaces]
+        self._discrete = [isinstance(s, gym.spaces.Discrete) for s in spaces]
+        self._buffer = JointTransitionBuffer(cfg.replay_buffer_capacity, seed=cfg.seed)
+        self._set_noise(0)
+
+    def _set_noise(self, env_steps: float) -> float:
+        std = self.config.noise_std(env_steps)
+        self.learner_group.foreach_learner(
+            lambda learner, v=math.log(std): learner.set_noise_log_std(v))
+        return std
+
+    @override(Algorithm)
+    def training_step(self) -> None:
+        cfg = self.config
+        t0 = time.perf_counter()
+        episodes, env_runner_results = synchronous_parallel_sample(
+            worker_set=self.env_runner_group,
+            max_env_steps=cfg.env_steps_per_iteration,
+            sample_timeout_s=cfg.sample_timeout_s,
+            _uses_new_env_runners=True,
+            _return_metrics=True,
+        )
+        raise_env_output_errors(episodes)
+        if not episodes:
+            return
+        self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
+        rows = episodes_to_joint_transitions(episodes, self._agents)
+        self._buffer.add(rows)
+        t1 = time.perf_counter()
+
+        env_steps = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME))
+        updates = 0
+        if len(self._buffer) >= max(1, cfg.learning_starts) and cfg.updates_per_iteration:
+            batches = [self._buffer.sample(cfg.train_batch_size_per_learner)
+                       for _ in range(cfg.updates_per_iteration)]
+            results = self.learner_group.foreach_learner(
+                lambda learner, b=batches: learner.maddpg_update(
+                    b, agent_modules=self._agent_modules, action_dims=self._action_dims,
+                    discrete=self._discrete))
+            means = [r.get() for r in results][0]
+            for key, value in means.items():
+                self.metrics.log_value((LEARNER_RESULTS, CRITIC_MODULE_ID, key), value, window=1)
+            updates = cfg.updates_per_iteration
+        t2 = time.perf_counter()
+        std = self._set_noise(env_steps)
+        self.env_runner_group.sync_weights(
+            from_worker_or_learner_group=self.learner_group,
+            policies=sorted(set(self._agent_modules)),
+            inference_only=True,
+        )
+        t3 = time.perf_counter()
+        figures = {
+            "buffer_size": float(len(self._buffer)),
+            "updates": float(updates),
+            "noise_std": std,
+            "sample_time_s": t1 - t0,
+            "update_time_s": t2 - t1,
+            "sync_weights_time_s": t3 - t2,
+            "updates_per_s": updates / (t2 - t1) if t2 > t1 and updates else 0.0,
+            "env_steps_per_s": len(rows["reward"]) / (t3 - t0) if t3 > t0 else 0.0,
+        }
+        for key, value in figures.items():
+            self.metrics.log_value((MADDPG_RESULTS, key), value, window=1)
+
+    @override(Algorithm)
+    def get_state(self, components=None, *, not_components=None, **kwargs) -> Dict[str, Any]:
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        if self.config.store_buffer_in_checkpoints and self._check_component(
+                REPLAY_BUFFER_STATE, components, not_components):
+            state[REPLAY_BUFFER_STATE] = self._buffer.get_state()
+        return state
+
+    @override(Algorithm)
+    def set_state(self, state: Dict[str, Any]) -> None:
+        super().set_state(state)
+        if REPLAY_BUFFER_STATE in state:
+            self._buffer.set_state(state[REPLAY_BUFFER_STATE])
+
+
+__all__: List[str] = ["MADDPG", "MADDPGConfig", "MADDPG_RESULTS"]

@@ -1,0 +1,185 @@
+"""What every algorithm config of this package shares: the env checks, the actor
+mapping, the sampling defaults' validation and strict option names.
+
+``MAPPGConfig`` and ``MADDPGConfig`` both mix in :class:`MultiAgentEnvConfigMixin`;
+module ids and mapping functions live here so that torch-free code can import them.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Any, Dict, Tuple
+
+import gymnasium as gym
+
+from rllib_mappg.envs import check_action_space
+
+#: ModuleID of the one actor that all agents use with ``share_policy=True``.
+SHARED_POLICY_ID = "shared_policy"
+#: ModuleID of an algorithm's centralised critic inside the learner's MultiRLModule
+#: (learner only: env runners never hold it).
+CRITIC_MODULE_ID = "shared_critic"
+
+
+def map_to_shared_policy(agent_id, episode=None, **kwargs) -> str:
+    """Policy mapping for ``share_policy=True``: every agent uses one actor."""
+    return SHARED_POLICY_ID
+
+
+def map_agent_to_own_module(agent_id, episode=None, **kwargs) -> str:
+    """Policy mapping for ``share_policy=False``: one actor per agent, named after it."""
+    return str(agent_id)
+
+
+def make_env_instance(env: Any, env_config: Dict[str, Any]):
+    """One env instance, as an env runner would make it, from a name registered with
+    ``ray.tune.register_env``, a gymnasium id or an env class (the config's ``env``)."""
+    from ray.rllib.env.env_context import EnvContext
+    from ray.tune.registry import ENV_CREATOR, _global_registry
+
+    context = EnvContext(dict(env_config or {}), worker_index=0)
+    if isinstance(env, str):
+        if _global_registry.contains(ENV_CREATOR, env):
+            return _global_registry.get(ENV_CREATOR, env)(context)
+        raise ValueError(
+            f"Unknown env {env!r}: register it with ray.tune.registry.register_env, or "
+            "use one of this package's envs, 'mpe' or 'mamujoco'."
+        )
+    return env(context)
+
+
+class MultiAgentEnvConfigMixin:
+    """Config checks and actor mapping for centralised-critic algorithms.
+
+    Mix in before ``AlgorithmConfig`` (``class C(MultiAgentEnvConfigMixin,
+    AlgorithmConfig)``) so that ``update_from_dict`` wraps RLlib's.
+
+    Expects the config to define ``share_policy``, ``use_lean_env_runner`` and
+    ``torch_threads_per_learner`` (documented on each algorithm's config).
+    """
+
+    def update_from_dict(self, config_dict: Dict[str, Any]):
+        # YAML files and Tune param_spaces write the networks' options as
+        # `model_config: {...}`; AlgorithmConfig would try to set its read-only
+        # property. Merge them into the module config instead.
+        config_dict = dict(config_dict)
+        model_config = config_dict.pop("model_config", None)
+        super().update_from_dict(config_dict)
+        if model_config is not None:
+            if not isinstance(model_config, dict):
+                raise ValueError(f"model_config must be a mapping, got {model_config!r}.")
+            current = self._model_config if isinstance(self._model_config, dict) else {}
+            self.rl_module(model_config={**current, **model_config})
+        return self
+
+    def _check_unknown_keys(self) -> None:
+        # AlgorithmConfig.update_from_dict() sets any key it is given, so a typo in a
+        # YAML file or a Tune param_space would otherwise be silently ignored.
+        # "class" is set by AlgorithmConfig.from_state().
+        known = set(vars(type(self)())) | {"class"}
+        unknown = sorted(k for k in vars(self) if k not in known and not k.startswith("_"))
+        if unknown:
+            hints = []
+            for key in unknown:
+                close = difflib.get_close_matches(key, sorted(known), n=1)
+                hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+            raise ValueError(
+                f"Unknown {type(self).__name__} config key(s): {', '.join(hints)}. "
+                f"See README.md's options table or {type(self).__name__}'s docstring."
+            )
+
+    def _check_sampling_options(self) -> None:
+        """Validates the sampling switches and picks the env runner class."""
+        from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+        from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
+
+        name = type(self).__name__
+        if not isinstance(self.use_lean_env_runner, bool):
+            raise ValueError(
+                f"Invalid {name}: use_lean_env_runner must be a bool, got "
+                f"{self.use_lean_env_runner!r}."
+            )
+        threads = self.torch_threads_per_learner
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                    or threads < 1):
+            raise ValueError(
+                f"Invalid {name}: torch_threads_per_learner must be None or an int "
+                f">= 1, got {threads!r}."
+            )
+        # use_lean_env_runner picks the lean or the stock multi-agent env runner
+        # (a custom env_runner_cls of any other class is left alone).
+        if self.env_runner_cls in (None, MultiAgentEnvRunner, SeededMultiAgentEnvRunner,
+                                   LeanMultiAgentEnvRunner):
+            self.env_runner_cls = (
+                LeanMultiAgentEnvRunner if self.use_lean_env_runner
+                else SeededMultiAgentEnvRunner
+            )
+
+    def _set_policies_and_check_env(self) -> None:
+        if self.env is None:
+            return
+        if not self.is_multi_agent:
+            self._set_policies_from_env()
+        elif self.policy_mapping_fn not in (map_to_shared_policy, map_agent_to_own_module):
+            # With explicit multi_agent(...) and remote env runners the env is
+            # otherwise first built inside a runner actor, where a bad space ends
+            # in RLlib's IndexError in get_spaces instead of a clear message.
+            self._check_env_spaces()
+
+    def _check_env_spaces(self) -> Tuple[list, Dict[str, gym.Space], Dict[str, gym.Space]]:
+        """Build the env once; its agents and spaces, checked for what the actors need."""
+        env = make_env_instance(self.env, self.env_config)
+        try:
+            agents = list(env.possible_agents)
+            obs_spaces = {a: env.get_observation_space(a) for a in agents}
+            act_spaces = {a: env.get_action_space(a) for a in agents}
+        finally:
+            env.close()
+        algo = getattr(self.algo_class, "__name__", "This algorithm")
+        for aid, space in obs_spaces.items():
+            if not (isinstance(space, gym.spaces.Dict) and {"obs", "state"} <= set(space.spaces)):
+                raise ValueError(
+                    f"{algo} needs every agent's observation to be Dict(obs=..., state=...) "
+                    f"carrying the env's global state; agent {aid!r} of env {self.env!r} "
+                    f"has {space}. Use the 'mpe'/'mamujoco' envs or wrap yours in "
+                    "rllib_mappg.envs.GlobalStateMultiAgentEnv."
+                )
+        for aid, space in act_spaces.items():
+            check_action_space(space, aid, f"env {self.env!r}")
+        return agents, obs_spaces, act_spaces
+
+    def _set_policies_from_env(self) -> None:
+        """Derive one shared actor or one actor per agent from the env's agents."""
+        agents, obs_spaces, act_spaces = self._check_env_spaces()
+        if self.share_policy:
+            first = agents[0]
+            for aid in agents[1:]:
+                if act_spaces[aid] != act_spaces[first]:
+                    raise ValueError(
+                        f"share_policy=True needs identical action spaces, but {first!r} "
+                        f"has {act_spaces[first]} and {aid!r} has {act_spaces[aid]}. Set "
+                        "share_policy: False."
+                    )
+                if obs_spaces[aid] != obs_spaces[first]:
+                    raise ValueError(
+                        f"share_policy=True needs identical observation spaces, but "
+                        f"{first!r} has {obs_spaces[first]['obs']} and {aid!r} has "
+                        f"{obs_spaces[aid]['obs']}. Set env_config pad_observations: True "
+                        "and agent_id_in_obs: True (MAPPO's rule), or share_policy: False."
+                    )
+            self.multi_agent(policies={SHARED_POLICY_ID}, policy_mapping_fn=map_to_shared_policy)
+        else:
+            # A list, not a set: RLlib builds (and seeds) the modules in this order,
+            # and a set of strings iterates in a per-process (hash) order.
+            self.multi_agent(policies=list(agents), policy_mapping_fn=map_agent_to_own_module)
+
+
+__all__ = [
+    "CRITIC_MODULE_ID",
+    "SHARED_POLICY_ID",
+    "MultiAgentEnvConfigMixin",
+    "make_env_instance",
+    "map_agent_to_own_module",
+    "map_to_shared_policy",
+]
