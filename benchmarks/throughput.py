@@ -13,6 +13,8 @@ For each env (Spread-3, Spread-8, Walker2d 2x3), on the same cores and in one ru
 (d) train - end-to-end MAPPG and MAPPO ``train()`` iterations at the tuned batch
             sizes (tuned_examples/mappg_spread.yaml, mappg_walker.yaml; Spread-8
             uses Spread-3's), with the package's default resources;
+(e) maddpg - MADDPG ``train()`` iterations at its tuned sizes (maddpg_spread.yaml,
+            maddpg_walker.yaml): env steps/s and gradient updates/s;
 
 (b) and (c) use the package defaults: ``num_env_runners`` remote runners x
 ``num_envs_per_env_runner`` envs, ``num_cpus_per_env_runner`` each. (a), (b) and
@@ -59,12 +61,14 @@ ENVS: Dict[str, Dict[str, Any]] = {
         "env": "mpe",
         "env_config": {"scenario": "simple_spread_v3", "N": 3},
         "tuned": "tuned_examples/mappg_spread.yaml",
+        "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
     },
     "spread8": {
         "label": "Spread-8",
         "env": "mpe",
         "env_config": {"scenario": "simple_spread_v3", "N": 8},
         "tuned": "tuned_examples/mappg_spread.yaml",
+        "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
     },
     "walker": {
         "label": "Walker2d 2x3",
@@ -72,6 +76,7 @@ ENVS: Dict[str, Dict[str, Any]] = {
         "env_config": {"scenario": "Walker2d", "agent_conf": "2x3", "agent_obsk": 1,
                        "max_episode_steps": 1000},
         "tuned": "tuned_examples/mappg_walker.yaml",
+        "tuned_maddpg": "tuned_examples/maddpg_walker.yaml",
     },
 }
 
@@ -132,11 +137,11 @@ def machine_info() -> Dict[str, Any]:
     return info
 
 
-def tuned_training(name: str) -> Dict[str, Any]:
+def tuned_training(name: str, key: str = "tuned") -> Dict[str, Any]:
     """The tuned example's config (minus resources and env) for env ``name``."""
     import yaml
 
-    with open(os.path.join(REPO, ENVS[name]["tuned"])) as f:
+    with open(os.path.join(REPO, ENVS[name][key])) as f:
         spec = yaml.safe_load(f)
     (experiment,) = spec.values()
     return {k: v for k, v in experiment["config"].items() if k not in _RESOURCE_KEYS}
@@ -391,6 +396,45 @@ def measure_training(name: str, args) -> Dict[str, Any]:
             algo.stop()
 
 
+def measure_maddpg(name: str, args) -> Dict[str, Any]:
+    """(e) MADDPG ``train()`` iterations at the tuned sizes, after the warm-up."""
+    from rllib_mappg import MADDPGConfig
+
+    spec = ENVS[name]
+    cfg = MADDPGConfig().update_from_dict(tuned_training(name, "tuned_maddpg"))
+    cfg.environment(spec["env"], env_config=dict(spec["env_config"]))
+    if spec["env"] == "mpe":
+        cfg.env_config["agent_id_in_obs"] = True
+    cfg.training(learning_starts=0)
+    if args.quick:
+        cfg.training(env_steps_per_iteration=200, updates_per_iteration=4)
+        cfg.env_runners(num_env_runners=0)
+    cfg.debugging(seed=0)
+    algo = cfg.build_algo()
+    try:
+        algo.train()  # warm-up (runner start, first buffer rows)
+        rows = []
+        for i in range(2 if args.quick else 4 * args.cycles):
+            t0 = time.perf_counter()
+            m = algo.train()["maddpg"]
+            rows.append({"wall_s": time.perf_counter() - t0, **m})
+            print(f"  [{name}] MADDPG iteration {i + 1}: {rows[-1]['wall_s']:.2f}s", flush=True)
+        wall = sum(r["wall_s"] for r in rows)
+        steps = cfg.env_steps_per_iteration * len(rows)
+        updates = sum(r["updates"] for r in rows)
+        return {
+            "env_steps_per_iteration": cfg.env_steps_per_iteration,
+            "updates_per_iteration": cfg.updates_per_iteration,
+            "batch": cfg.train_batch_size_per_learner,
+            "steps_per_s": steps / wall,
+            "updates_per_s": updates / sum(r["update_time_s"] for r in rows),
+            "share_sampling": sum(r["sample_time_s"] for r in rows) / wall,
+            "share_updates": sum(r["update_time_s"] for r in rows) / wall,
+        }
+    finally:
+        algo.stop()
+
+
 # --------------------------------------------------------------------- report
 def _fmt(x: float, nd: int = 0) -> str:
     return f"{x:,.{nd}f}" if x == x else "n/a"
@@ -431,6 +475,23 @@ def tables(results: Dict[str, Any]) -> str:
         lines.append(f"| {ENVS[name]['label']} | {t['train_batch']} | {_fmt(g['steps_per_s'])} | "
                      f"{g['steps_per_s'] / a:.0%} | {shares(g)} | {_fmt(o['steps_per_s'])} | "
                      f"{shares(o)} | {t['mappg_over_mappo_wall']:.2f} |")
+    if any(r.get("maddpg") for r in envs.values()):
+        lines.append("")
+        lines.append("MADDPG (e), tuned sizes: env steps per wall second, gradient updates "
+                     "(critic + actors + Polyak) per second of update time, shares of wall time")
+        lines.append("")
+        lines.append("| env | env steps / iteration | updates / iteration | batch | env steps/s | "
+                     "(e)/(a) | updates/s | sampling / updates |")
+        lines.append("|---|---:|---:|---:|---:|---:|---:|---|")
+        for name, r in envs.items():
+            e = r.get("maddpg")
+            if not e:
+                continue
+            a = r.get("sampling", {}).get("raw", {}).get("steps_per_s", float("nan"))
+            lines.append(f"| {ENVS[name]['label']} | {e['env_steps_per_iteration']} | "
+                         f"{e['updates_per_iteration']} | {e['batch']} | {_fmt(e['steps_per_s'])} | "
+                         f"{e['steps_per_s'] / a:.0%} | {_fmt(e['updates_per_s'], 1)} | "
+                         f"{e['share_sampling']:.0%} / {e['share_updates']:.0%} |")
     lines.append("")
     lines.append("Peak RSS per process, MB")
     lines.append("")
@@ -511,6 +572,7 @@ def main(argv=None) -> int:
             entry["sampling"] = measure_sampling(name, args)
             if not args.skip_training:
                 entry["training"] = measure_training(name, args)
+                entry["maddpg"] = measure_maddpg(name, args)
             s, t = entry["sampling"], entry.get("training")
             a = s["raw"]["steps_per_s"]
             entry["ratios"] = {

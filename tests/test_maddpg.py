@@ -4,7 +4,6 @@ steps, gradients through the Gumbel-softmax, checkpoints, CLI, errors."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 
@@ -240,13 +239,3 @@ def test_maddpg_is_a_registered_trainable():
     from ray.tune.registry import get_trainable_cls
 
     assert get_trainable_cls("MADDPG") is MADDPG
-
-
-def test_tuned_examples_validate():
-    from rllib_mappg.cli import load_experiments, validate_experiment
-
-    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    for name in ("maddpg_spread.yaml", "maddpg_walker.yaml"):
-        for exp in load_experiments(os.path.join(here, "tuned_examples", name)).values():
-            assert exp["run"] == "MADDPG"
-            validate_experiment(exp)

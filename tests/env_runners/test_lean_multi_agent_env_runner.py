@@ -431,6 +431,8 @@ def test_throughput_benchmark_quick_mode(tmp_path):
         assert entry["sampling"][key]["steps_per_s"] > 0
     assert entry["training"]["mappg"]["aux_phases"] >= 1
     assert entry["training"]["mappo"]["aux_phases"] == 0
+    assert entry["maddpg"]["steps_per_s"] > 0 and entry["maddpg"]["updates_per_s"] > 0
+    assert "MADDPG (e)" in proc.stdout
     assert {"lean_over_raw", "lean_over_stock", "mappg_train_over_raw",
             "mappg_over_mappo_wall"} <= set(entry["ratios"])
     assert data["machine"]["cpus"] >= 1 and data["table_markdown"]
