@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any, Dict, List
 
-from rllib_mappg.experiments.spec import Study, trial_config
+from rllib_mappg.experiments.spec import Study, trainable_name, trial_config
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
 
 CHECKPOINT_FREQ = 10
@@ -54,15 +54,15 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
     same directory, so finished trials are never trained again.
     """
     from ray import tune
+    from ray.tune.registry import get_trainable_cls
 
-    from rllib_mappg import MAPPG
-
+    trainable = get_trainable_cls(trainable_name(algo))
     storage = (root / study.name / task).resolve()
     experiment_dir = storage / algo
     failed = 0
     if tune.Tuner.can_restore(str(experiment_dir)):
         restored = trim_logs_to_restore_points(str(experiment_dir))
-        tuner = tune.Tuner.restore(str(experiment_dir), trainable=MAPPG,
+        tuner = tune.Tuner.restore(str(experiment_dir), trainable=trainable,
                                    resume_unfinished=True, resume_errored=True)
         failed += sum(1 for r in tuner.fit() if r.error is not None)
         realign_progress_csv(restored)
@@ -72,12 +72,12 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
     param_space = trial_config(study, task, algo)
     param_space["seed"] = tune.grid_search(missing)
     tuner = tune.Tuner(
-        MAPPG,
+        trainable,
         param_space=param_space,
         run_config=tune.RunConfig(
             name=algo,
             storage_path=str(storage),
-            stop={"num_env_steps_sampled_lifetime": study.timesteps},
+            stop={"num_env_steps_sampled_lifetime": study.timesteps_of(algo)},
             checkpoint_config=tune.CheckpointConfig(
                 checkpoint_frequency=CHECKPOINT_FREQ, checkpoint_at_end=True),
             callbacks=[printer] if printer else None,
@@ -89,12 +89,15 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
 
 def validate_studies(studies: List[Study]) -> None:
     """Validates every cell's config in this process before any trial starts."""
-    from rllib_mappg import MAPPGConfig
+    from ray.tune.registry import get_trainable_cls
+
+    import rllib_mappg  # noqa: F401  (registers the trainables)
 
     for study in studies:
         for task in study.tasks:
             for algo in study.algos:
-                MAPPGConfig().update_from_dict(trial_config(study, task, algo)).validate()
+                config_cls = type(get_trainable_cls(trainable_name(algo)).get_default_config())
+                config_cls().update_from_dict(trial_config(study, task, algo)).validate()
 
 
 def run_studies(studies: List[Study], root: Path, *, printer=None) -> int:
@@ -113,6 +116,6 @@ def run_studies(studies: List[Study], root: Path, *, printer=None) -> int:
         for task in study.tasks:
             for algo in study.algos:
                 print(f"== {study.name}: {task} / {algo} ({study.seeds} seeds, "
-                      f"{study.timesteps} env steps)", flush=True)
+                      f"{study.timesteps_of(algo)} env steps)", flush=True)
                 failed += run_cell(study, task, algo, root, printer=printer)
     return failed

@@ -11,7 +11,7 @@ package data (``rllib_mappg/tuned_examples/``; the repository's top-level
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from importlib import resources
 from typing import Any, Dict, List, Optional
 
@@ -39,6 +39,8 @@ TASKS: Dict[str, Dict[str, Any]] = {
 }
 
 FAMILY_BASE_FILE = {"mpe": "mappg_spread.yaml", "mamujoco": "mappg_walker.yaml"}
+#: The off-policy algorithm's own tuned examples (its options differ from MAPPG's).
+MADDPG_FAMILY_BASE_FILE = {"mpe": "maddpg_spread.yaml", "mamujoco": "maddpg_walker.yaml"}
 
 #: Algorithm variant -> config changes over MAPPG (paper Fig. 2 names the ablations).
 ALGOS: Dict[str, Dict[str, Any]] = {
@@ -47,7 +49,15 @@ ALGOS: Dict[str, Dict[str, Any]] = {
     "MAPPG-NV": {"aux_critic_epochs": 0},
     "MAPPG-NMD": {"aux_kl": "ppg"},
     "MAPPG-NA": {"aux_critic_epochs": 0, "aux_kl": "ppg"},
+    "MADDPG": {},
 }
+#: Variants that are not MAPPG configs: their trainable (by registered name).
+OFF_POLICY_ALGOS = {"MADDPG": "MADDPG"}
+
+
+def trainable_name(algo: str) -> str:
+    """The registered trainable that runs variant ``algo`` ("MAPPG" or "MADDPG")."""
+    return OFF_POLICY_ALGOS.get(algo, "MAPPG")
 
 
 @dataclass(frozen=True)
@@ -65,6 +75,8 @@ class Study:
         metric: what the report scores: "eval" (greedy evaluation team return) or
             "train" (the training iterations' team return, the convention of the
             official MAPPO code's logged "average episode rewards").
+        off_policy_fraction: off-policy variants (MADDPG) train for this share of
+            ``timesteps`` (paper V.C: 2M against the on-policy 10M on MaMuJoCo).
     """
 
     name: str
@@ -76,15 +88,22 @@ class Study:
     eval_episodes: int
     train_batch_size: Optional[int] = None
     metric: str = "eval"
+    off_policy_fraction: float = 1.0
+
+    def timesteps_of(self, algo: str) -> int:
+        """Env steps per trial of variant ``algo``."""
+        if algo in OFF_POLICY_ALGOS:
+            return max(1, int(round(self.timesteps * self.off_policy_fraction)))
+        return self.timesteps
 
 
 PROFILES: Dict[str, List[Study]] = {
     # The paper's protocol: 10M env steps, 5 seeds, its MPE tasks and three MaMuJoCo tasks.
     "paper": [
         Study("mpe", ["spread_3", "spread_6", "spread_8", "speaker_listener", "reference"],
-              ["MAPPG", "MAPPO"], 5, 10_000_000, 25, 32),
+              ["MAPPG", "MAPPO", "MADDPG"], 5, 10_000_000, 25, 32),
         Study("mamujoco", ["walker2d_2x3", "halfcheetah_2x3", "ant_4x2"],
-              ["MAPPG", "MAPPO"], 5, 10_000_000, 25, 10),
+              ["MAPPG", "MAPPO", "MADDPG"], 5, 10_000_000, 25, 10, off_policy_fraction=0.2),
         Study("ablation", ["walker2d_2x3"],
               ["MAPPG", "MAPPG-NV", "MAPPG-NMD", "MAPPG-NA"], 5, 10_000_000, 25, 10),
     ],
@@ -100,14 +119,15 @@ PROFILES: Dict[str, List[Study]] = {
     # machine: README "Results"): Spread-3 with 3 seeds, Walker2d 2x3 with 2, scored
     # on the training iterations' team return as the official code logs it.
     "parity": [
-        Study("parity_mpe", ["spread_3"], ["MAPPO", "MAPPG"], 3, 1_000_000, 50, 32,
+        Study("parity_mpe", ["spread_3"], ["MAPPO", "MAPPG", "MADDPG"], 3, 1_000_000, 50, 32,
               metric="train"),
-        Study("parity_mamujoco", ["walker2d_2x3"], ["MAPPO", "MAPPG"], 2, 1_000_000, 50, 5,
-              metric="train"),
+        Study("parity_mamujoco", ["walker2d_2x3"], ["MAPPO", "MAPPG", "MADDPG"], 2, 1_000_000,
+              50, 5, metric="train", off_policy_fraction=0.5),
     ],
     # Seconds: for tests and for checking an installation.
     "smoke": [
-        Study("mpe", ["spread_3"], ["MAPPG", "MAPPO"], 2, 300, 1, 2, train_batch_size=100),
+        Study("mpe", ["spread_3"], ["MAPPG", "MAPPO", "MADDPG"], 2, 300, 1, 2,
+              train_batch_size=100),
     ],
 }
 
@@ -147,8 +167,9 @@ def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[L
     return studies
 
 
-def _tuned_config(family: str) -> Dict[str, Any]:
-    path = TUNED_EXAMPLES / FAMILY_BASE_FILE[family]
+def _tuned_config(family: str, algo: str = "MAPPG") -> Dict[str, Any]:
+    files = MADDPG_FAMILY_BASE_FILE if algo in OFF_POLICY_ALGOS else FAMILY_BASE_FILE
+    path = TUNED_EXAMPLES / files[family]
     if not path.is_file():
         raise FileNotFoundError(
             f"{path} not found: reproductions read their hyper-parameters from the "
@@ -160,9 +181,11 @@ def _tuned_config(family: str) -> Dict[str, Any]:
 
 
 def trial_config(study: Study, task: str, algo: str) -> Dict[str, Any]:
-    """The MAPPG config dict (Tune param_space, without the seed) of one cell."""
+    """The config dict (Tune param_space, without the seed) of one cell: a MAPPG
+    config, or for MADDPG a MADDPG config from its own tuned example."""
     spec = TASKS[task]
-    config = copy.deepcopy(_tuned_config(spec["family"]))
+    off_policy = algo in OFF_POLICY_ALGOS
+    config = copy.deepcopy(_tuned_config(spec["family"], algo))
     config["env"] = spec["env"]
     tuned_env_config = dict(config.get("env_config", {}))
     if spec["family"] == "mpe":
@@ -173,12 +196,18 @@ def trial_config(study: Study, task: str, algo: str) -> Dict[str, Any]:
     if "share_policy" in spec:
         config["share_policy"] = spec["share_policy"]
     config.update(ALGOS[algo])
-    if study.train_batch_size:
-        config["train_batch_size_per_learner"] = study.train_batch_size
-        mb = config.get("minibatch_size")
-        if mb and mb > study.train_batch_size:
-            config["minibatch_size"] = study.train_batch_size
-    config["md_anneal_timesteps"] = study.timesteps
+    if off_policy:
+        # A study's train_batch_size is the on-policy sample per iteration; MADDPG's
+        # counterpart is env_steps_per_iteration (its batch is drawn from the buffer).
+        if study.train_batch_size:
+            config["env_steps_per_iteration"] = study.train_batch_size
+    else:
+        if study.train_batch_size:
+            config["train_batch_size_per_learner"] = study.train_batch_size
+            mb = config.get("minibatch_size")
+            if mb and mb > study.train_batch_size:
+                config["minibatch_size"] = study.train_batch_size
+        config["md_anneal_timesteps"] = study.timesteps
     # One process per trial plus a mostly idle evaluation runner, 1 CPU together (Ray
     # rejects 0-CPU bundles): two trials at a time on 2 cores.
     config["num_env_runners"] = 0

@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -118,6 +119,21 @@ def test_profiles_and_choices_are_validated(capsys):
     assert cfg["aux_critic_epochs"] == 0 and cfg["aux_kl"] == "ppg" and cfg["share_policy"] is False
 
 
+def test_maddpg_cells_use_its_own_tuned_example_and_the_off_policy_budget():
+    from rllib_mappg.experiments.runner import validate_studies
+
+    (walker,) = select("parity", tasks=["walker2d_2x3"], algos=["MADDPG", "MAPPG"])
+    assert walker.timesteps_of("MADDPG") == 500_000 and walker.timesteps_of("MAPPG") == 1_000_000
+    cfg = trial_config(walker, "walker2d_2x3", "MADDPG")
+    assert cfg["tau"] == 0.01 and "md_anneal_timesteps" not in cfg and cfg["share_policy"] is False
+    (paper,) = select("paper", tasks=["ant_4x2"], algos=["MADDPG"])
+    assert paper.timesteps_of("MADDPG") == 2_000_000  # paper V.C: 2M against 10M
+    (laptop,) = select("laptop", tasks=["spread_3"])
+    cfg = trial_config(replace(laptop, algos=["MADDPG"]), "spread_3", "MADDPG")
+    assert cfg["env_steps_per_iteration"] == 1600 and cfg["env_config"]["agent_id_in_obs"] is True
+    validate_studies(select("paper"))
+
+
 def test_smoke_reproduction_end_to_end_then_report_regenerates(tmp_path):
     exe = Path(sys.executable).with_name("rllib")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -126,9 +142,10 @@ def test_smoke_reproduction_end_to_end_then_report_regenerates(tmp_path):
                           capture_output=True, text=True, timeout=900, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     table = (root / "mpe_table.md").read_text()
-    assert "MAPPG" in table and "MAPPO" in table and "(n=2)" in table
+    assert "MAPPG" in table and "MAPPO" in table and "MADDPG" in table and "(n=2)" in table
     histories = collect(root)["mpe"]["spread_3"]
-    assert set(histories) == {"MAPPG", "MAPPO"} and all(len(h) == 2 for h in histories.values())
+    assert set(histories) == {"MAPPG", "MAPPO", "MADDPG"}
+    assert all(len(h) == 2 for h in histories.values())
     assert json.loads((root / "run_info.json").read_text())[0]["machine"]["cpus"]
     (root / "mpe_table.md").unlink()
     again = subprocess.run([str(exe), "report", str(root)], capture_output=True, text=True,
