@@ -103,6 +103,25 @@ class MADDPGTorchLearner(TorchLearner):
             return F.one_hot(actions.long(), dim).float()
         return actions.float().clamp(-1.0, 1.0)
 
+    def _per_agent(self, agent_modules: List[str], inputs: List[torch.Tensor], *,
+                   target: bool) -> List[torch.Tensor]:
+        """Each agent's raw actor outputs; agents sharing a module in one forward pass."""
+        groups: Dict[str, List[int]] = {}
+        for i, mid in enumerate(agent_modules):
+            groups.setdefault(mid, []).append(i)
+        out: List[Any] = [None] * len(agent_modules)
+        for mid, idx in groups.items():
+            module = self.module[mid]
+            fn = module.target_outputs if target else module.raw_outputs
+            if len(idx) == 1:
+                out[idx[0]] = fn(inputs[idx[0]])
+                continue
+            # Same-module agents have the same observation width (validate() checks).
+            rows = fn(torch.cat([inputs[i] for i in idx], 0))
+            for i, part in zip(idx, torch.split(rows, [len(inputs[i]) for i in idx])):
+                out[i] = part
+        return out
+
     def maddpg_update(self, batches: Sequence[Dict[str, Any]], *, agent_modules: List[str],
                       action_dims: List[int], discrete: List[bool]) -> Dict[str, float]:
         """One gradient step of the critic and of the actors per batch, then Polyak.
@@ -133,9 +152,10 @@ class MADDPGTorchLearner(TorchLearner):
 
             # (1) Critic.
             with torch.no_grad():
+                target_raw = self._per_agent(agent_modules, next_obs, target=True)
                 target_joint = []
                 for i in range(n):
-                    raw = self.module[agent_modules[i]].target_outputs(next_obs[i])
+                    raw = target_raw[i]
                     if discrete[i]:
                         target_joint.append(F.one_hot(raw.argmax(-1), action_dims[i]).float())
                     else:
@@ -150,10 +170,8 @@ class MADDPGTorchLearner(TorchLearner):
             logs["critic_grad_norm"].append(self._step(CRITIC_MODULE_ID, critic_loss))
 
             # (2) Actors.
-            raws, own = [], []
-            for i in range(n):
-                raw = self.module[agent_modules[i]].raw_outputs(obs[i])
-                raws.append(raw)
+            raws, own = self._per_agent(agent_modules, obs, target=False), []
+            for i, raw in enumerate(raws):
                 if discrete[i]:
                     own.append(F.gumbel_softmax(raw, tau=cfg.gumbel_temperature, hard=True))
                 else:
