@@ -118,11 +118,13 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         aux_lr (None = lr): Adam step size of the actors' aux-phase steps (the
             V_aux + KL loss). The critic's extra aux epochs keep the critic's
             policy-phase step size ``lr``: they continue the same regression.
-        aux_optimizer ("shared"): "shared": the policy phase's Adam takes the
-            actors' aux steps too; "separate": they use an Adam of their own (PPG's
-            arrangement), so the policy phase's Adam moments see policy gradients
-            only. The critic's extra epochs always use its own optimizer (the
-            objective is the same as in the policy phase).
+        aux_optimizer ("separate"): "separate": the actors' aux steps use an Adam
+            of their own (PPG's arrangement), so the policy phase's Adam moments see
+            policy gradients only; "shared": the policy phase's Adam takes them too,
+            which on Spread-3 slowed learning by ~8 team return at 250k env steps
+            (results/parity/README.md, "Why MAPPG trailed MAPPO"). The critic's
+            extra epochs always use its own optimizer (the objective is the same as
+            in the policy phase).
     """
 
     def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
@@ -172,7 +174,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         self.md_anneal_timesteps = 10_000_000
         self.md_anneal = "linear"
         self.aux_lr = None
-        self.aux_optimizer = "shared"
+        self.aux_optimizer = "separate"
 
     @override(AlgorithmConfig)
     def training(

@@ -30,6 +30,7 @@ mappg-spread-3-quick:
     aux_interval: 4
     aux_epochs: 4
     aux_critic_epochs: 2
+    aux_optimizer: separate
     md_t_start: 1.0
     md_t_end: 0.1
     md_anneal_timesteps: 100000

@@ -9,7 +9,8 @@
 # 200 steps there, 4000 env steps per update here. The paper leaves these open.
 # Kept from the paper instead of HARL: one actor per agent (V.C; HARL shares), and the
 # actor MLP 2x64 + GRU (footnote 1; HARL: MLP [128,128,128], no RNN).
-# Aux phase: as mappg_spread.yaml, t_k annealed over the 10M budget.
+# Aux phase: as mappg_spread.yaml (own Adam for the actors' aux steps: measured on
+# Spread-3 only), t_k annealed over the 10M budget.
 mappg-walker2d-2x3:
   run: MAPPG
   env: mamujoco
@@ -46,6 +47,7 @@ mappg-walker2d-2x3:
     aux_interval: 4
     aux_epochs: 4
     aux_critic_epochs: 2
+    aux_optimizer: separate
     aux_kl: mirror_descent
     md_t_start: 1.0
     md_t_end: 0.1

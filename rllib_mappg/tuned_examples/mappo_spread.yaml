@@ -15,7 +15,9 @@
 # then gained 3-4 at 250k-750k over the MLP critic).
 # Aux-phase values: the paper gives none; K_aux and m follow PPG's structure (E_aux 6,
 # beta_clone 1.0) scaled to MAPPO's shorter policy phases; t_k 1 -> 0.1 (paper IV.C:
-# "slowly decreases from 1 to near 0") over the whole budget.
+# "slowly decreases from 1 to near 0") over the whole budget. The actors' aux steps
+# use an Adam of their own (PPG's arrangement): through the policy phase's Adam they
+# slowed learning (results/parity/README.md, "Why MAPPG trailed MAPPO").
 mappo-spread-3:
   run: MAPPO
   env: mpe
@@ -53,6 +55,7 @@ mappo-spread-3:
     aux_interval: 4
     aux_epochs: 4
     aux_critic_epochs: 2
+    aux_optimizer: separate
     aux_kl: mirror_descent
     md_t_start: 1.0
     md_t_end: 0.1
