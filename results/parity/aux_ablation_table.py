@@ -43,8 +43,7 @@ def at(steps, values, point):
 
 
 def fmt(xs):
-    xs = [x for x in xs]
-    if any(x is None for x in xs) or not xs:
+    if not xs or any(x is None for x in xs):
         return "-"
     return " / ".join(f"{x:.1f}" for x in xs) + (f" (mean {np.mean(xs):.1f})" if len(xs) > 1 else "")
 
@@ -57,16 +56,20 @@ seeds = sorted({int(p.name.rsplit("_s", 1)[1]) for p in (HERE / "aux_ablation").
 print("| variant (Spread-3, MAPPG, seeds " + ", ".join(map(str, seeds)) + ") | "
       + " | ".join(f"{p // 1000}k" for p in POINTS) + " |")
 print("|---|" + "---:|" * len(POINTS))
-for algo, text in (("MAPPO", "MAPPO (study)"), ("MAPPG", "MAPPG, today's default (study)")):
+for algo, text in (("MAPPO", "MAPPO (study)"),
+                   ("MAPPG", "MAPPG with the shared Adam, the previous default (study)")):
     curves = [study_curve(algo, s) for s in seeds]
     print(f"| {text} | " + " | ".join(fmt([at(*c, p) for c in curves]) for p in POINTS) + " |")
 for name, text in VARIANTS.items():
-    curves = []
+    curves, used = [], []
     for s in seeds:
         files = glob.glob(str(HERE / "aux_ablation" / f"{name}_s{s}" / "**" / "result.json"),
                           recursive=True)
-        if files:
-            curves.append(curve(files))
+        c = curve(files)
+        if len(c[0]) and c[0][-1] >= POINTS[-1]:  # finished runs only
+            curves.append(c)
+            used.append(s)
     if curves:
-        print(f"| MAPPG, {text} | " + " | ".join(fmt([at(*c, p) for c in curves]) for p in POINTS)
+        label = f"MAPPG, {text}, seed{'s' if len(used) > 1 else ''} {', '.join(map(str, used))}"
+        print(f"| {label} | " + " | ".join(fmt([at(*c, p) for c in curves]) for p in POINTS)
               + " |")
