@@ -308,10 +308,12 @@ class MADDPG(LocalEvaluationMixin, Algorithm):
         if len(self._buffer) >= max(1, cfg.learning_starts) and cfg.updates_per_iteration:
             batches = [self._buffer.sample(cfg.train_batch_size_per_learner)
                        for _ in range(cfg.updates_per_iteration)]
+            # Bound as defaults: a closure over `self` would ship the whole algorithm
+            # to a remote learner (num_learners=1).
             results = self.learner_group.foreach_learner(
-                lambda learner, b=batches: learner.maddpg_update(
-                    b, agent_modules=self._agent_modules, action_dims=self._action_dims,
-                    discrete=self._discrete))
+                lambda learner, b=batches, mods=list(self._agent_modules),
+                dims=list(self._action_dims), disc=list(self._discrete):
+                learner.maddpg_update(b, agent_modules=mods, action_dims=dims, discrete=disc))
             means = [r.get() for r in results][0]
             for key, value in means.items():
                 self.metrics.log_value((LEARNER_RESULTS, CRITIC_MODULE_ID, key), value, window=1)
