@@ -164,6 +164,13 @@ def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[L
         studies.append(replace(base, name="custom", tasks=list(tasks),
                                algos=list(algos or ["MAPPG", "MAPPO"]),
                                seeds=seeds or base.seeds, timesteps=timesteps or base.timesteps))
+    if not studies:
+        having = sorted({a for study in PROFILES[profile] for a in study.algos})
+        raise ValueError(
+            f"The {profile!r} profile runs none of {sorted(algos or [])} (it runs {having}); "
+            "choose another --profile (e.g. parity or paper), or name --tasks to run them "
+            "on those tasks at this profile's budget."
+        )
     return studies
 
 

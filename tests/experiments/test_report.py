@@ -108,8 +108,11 @@ def test_report_command_errors(tmp_path, capsys):
 def test_profiles_and_choices_are_validated(capsys):
     assert main(["reproduce", "--tasks", "spread_33"]) == 2
     assert "spread_33" in capsys.readouterr().err
+    assert main(["reproduce", "--algos", "QMIX"]) == 2
+    assert "QMIX" in capsys.readouterr().err
+    # A known algorithm that the profile does not run: an error, not an empty run.
     assert main(["reproduce", "--algos", "MADDPG"]) == 2
-    assert "MADDPG" in capsys.readouterr().err
+    assert "'laptop' profile runs none of ['MADDPG']" in capsys.readouterr().err
     (mpe,) = select("laptop", tasks=["spread_3"], algos=["MAPPO"], seeds=4)
     assert mpe.tasks == ["spread_3"] and mpe.algos == ["MAPPO"] and mpe.seeds == 4
     cfg = trial_config(mpe, "spread_3", "MAPPO")
