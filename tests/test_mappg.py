@@ -236,14 +236,14 @@ def test_aux_minibatches_are_sized_like_the_policy_phase(aux_minibatch_size, exp
                 minibatch_size=None).build_algo()
     steps = []
     learner = algo.learner_group._learner
-    original = learner._gradient_step
-    learner._gradient_step = lambda losses: (steps.append(1), original(losses))
+    original = learner._aux_actor_step
+    learner._aux_actor_step = lambda losses: (steps.append(1), original(losses))
     try:
         for _ in range(3):
             algo.train()
     finally:
         algo.stop()
-    # One aux epoch (tiny's aux_epochs=1); the policy phase bypasses _gradient_step.
+    # One aux epoch (tiny's aux_epochs=1): one actor aux step per minibatch.
     assert len(steps) == expected
 
 
