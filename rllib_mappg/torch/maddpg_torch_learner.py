@@ -205,7 +205,7 @@ class MADDPGTorchLearner(TorchLearner):
 
             logs["critic_loss"].append(critic_loss.item())
             logs["actor_loss"].append(actor_loss.item())
-            logs["q_mean"].append(float(q.mean()))
+            logs["q_mean"].append(q.detach().mean().item())
             logs["target_mean"].append(float(y.mean()))
             logs["actor_grad_norm"].append(float(np.mean(norms)))
         return {k: float(np.mean(v)) for k, v in logs.items() if v}
