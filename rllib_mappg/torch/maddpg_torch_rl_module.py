@@ -21,6 +21,7 @@ from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
 
 from rllib_mappg.torch.layers import dense_stack
+from rllib_mappg.torch.mappg_torch_rl_module import to_env_actions
 
 #: MADDPG module options and their defaults (``model_config`` keys).
 MADDPG_MODEL_DEFAULTS: Dict[str, Any] = {
@@ -156,8 +157,6 @@ class MADDPGActorTorchRLModule(TorchRLModule, InferenceOnlyAPI):
         (argmax / tanh mean) or, with ``explore``, sampled with the exploration
         noise; Box actions scaled to the space with ``normalize_actions``.
         """
-        from ray.rllib.utils.spaces.space_utils import clip_action, unsquash_action
-
         obs = torch.as_tensor(np.asarray(local_obs, dtype=np.float32))
         if obs.ndim != 2:
             raise ValueError(
@@ -169,11 +168,8 @@ class MADDPGActorTorchRLModule(TorchRLModule, InferenceOnlyAPI):
             if not explore:
                 dist = dist.to_deterministic()
             actions = dist.sample().cpu().numpy()
-        if isinstance(self.action_space, gym.spaces.Box):
-            if normalize_actions:
-                actions = unsquash_action(actions, self.action_space)
-            elif clip_actions:
-                actions = clip_action(actions, self.action_space)
+        actions = to_env_actions(actions, self.action_space, normalize_actions=normalize_actions,
+                                 clip_actions=clip_actions)
         return actions, {}
 
 

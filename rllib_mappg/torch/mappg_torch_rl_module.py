@@ -25,6 +25,21 @@ from rllib_mappg.torch.model_config import actor_model_config
 AUX_VALUES = "aux_values"
 
 
+def to_env_actions(actions: np.ndarray, space: gym.Space, *, normalize_actions: bool,
+                   clip_actions: bool) -> np.ndarray:
+    """A batch of module actions as RLlib's ``NormalizeAndClipActions`` sends them to
+    the env: Box actions unsquashed from [-1, 1] to the bounds (``normalize_actions``)
+    or clipped to them (``clip_actions``); other spaces unchanged."""
+    from ray.rllib.utils.spaces.space_utils import clip_action, unsquash_action
+
+    if isinstance(space, gym.spaces.Box):
+        if normalize_actions:
+            return unsquash_action(actions, space)
+        if clip_actions:
+            return clip_action(actions, space)
+    return actions
+
+
 class MAPPGActorTorchRLModule(TorchRLModule):
     """One agent's (or one group of parameter-sharing agents') policy network.
 
@@ -164,8 +179,6 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         Returns:
             (actions [B, ...] as numpy, next state ``{"h": [B, gru_hidden]}``).
         """
-        from ray.rllib.utils.spaces.space_utils import clip_action, unsquash_action
-
         obs = torch.as_tensor(np.asarray(local_obs, dtype=np.float32))
         h = torch.as_tensor(np.asarray(state["h"], dtype=np.float32))
         if obs.ndim != 2 or h.ndim != 2 or obs.shape[0] != h.shape[0]:
@@ -185,11 +198,8 @@ class MAPPGActorTorchRLModule(TorchRLModule):
             if not explore:
                 dist = dist.to_deterministic()
             actions = dist.sample().cpu().numpy()
-        if isinstance(self.action_space, gym.spaces.Box):
-            if normalize_actions:
-                actions = unsquash_action(actions, self.action_space)
-            elif clip_actions:
-                actions = clip_action(actions, self.action_space)
+        actions = to_env_actions(actions, self.action_space, normalize_actions=normalize_actions,
+                                 clip_actions=clip_actions)
         return actions, {"h": out[Columns.STATE_OUT]["h"].cpu().numpy()}
 
     def compute_aux_outputs(self, batch: Dict[str, Any]) -> Dict[str, torch.Tensor]:
