@@ -10,7 +10,8 @@ every step (quadratic in the finished episodes of a ``sample()`` call).
 
 What this runner does instead, per step:
 
-- steps the sub-envs of the (synchronous) vector env directly, in lockstep, with
+- steps the sub-envs of the (synchronous) vector env directly, in lockstep (with one
+  ``step_envs`` call where the vector env has one, e.g. the numpy MPE), with
   the vector env's own "next step" auto-reset timing (an env that finished is
   reset in the following step and sits out that step's forward pass, exactly as
   in the stock runner);
@@ -426,6 +427,7 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
     def __init__(self, config, **kwargs):
         self._slots: List[_Slot] = []
         self._sub_envs: List[Any] = []
+        self._step_envs = None
         self._layout_cache: Dict[Any, Any] = {}
         self._same_space_cache: Dict[Any, bool] = {}
         self._prev_forward = None
@@ -478,6 +480,8 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
     def make_env(self):
         super().make_env()
         self._sub_envs = list(getattr(self.env, "envs", []) or [])
+        # A vector env that steps all its sub-envs in one call (VectorMPEEnv).
+        self._step_envs = getattr(self.env, "step_envs", None)
         self._slots = [_Slot() for _ in range(self.num_envs)]
         self._layout_cache = {}
         self._same_space_cache = {}
@@ -1058,12 +1062,16 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
             # Step (or auto-reset) every env, in env order.
             t_env = time.perf_counter()
             try:
-                results = []
-                for i in range(n):
-                    if slots[i].needs_reset:
-                        results.append(envs[i].reset())
-                    else:
-                        results.append(envs[i].step(actions_per_env[i]))
+                if self._step_envs is not None:
+                    results = self._step_envs(
+                        [None if slots[i].needs_reset else actions_per_env[i] for i in range(n)])
+                else:
+                    results = []
+                    for i in range(n):
+                        if slots[i].needs_reset:
+                            results.append(envs[i].reset())
+                        else:
+                            results.append(envs[i].step(actions_per_env[i]))
             except Exception as e:  # as EnvRunner._try_env_step
                 self.metrics.log_value(NUM_ENV_STEP_FAILURES_LIFETIME, 1, reduce="lifetime_sum")
                 if not self.config.restart_failed_sub_environments:

@@ -5,12 +5,16 @@ from __future__ import annotations
 
 from typing import Any, List, Optional, Tuple
 
+from ray.rllib.callbacks.utils import make_callback
+from ray.rllib.env.env_context import EnvContext
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.utils.annotations import override
+from ray.rllib.utils.pre_checks.env import check_multiagent_environments
 
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.env_runners.seeding import make_seeder
 from rllib_mappg.envs.base import EnvOutputError
+from rllib_mappg.envs.vector_mpe_env import make_vector_env
 
 
 def env_output_error_in(error: BaseException) -> Optional[EnvOutputError]:
@@ -41,6 +45,41 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
         super().__init__(config=config, **kwargs)
         self._sub_env_seeder = make_seeder(self)
         insert_agent_order(self._env_to_module)
+
+    @override(MultiAgentEnvRunner)
+    def make_env(self) -> None:
+        """RLlib's ``make_env``, except for envs with a batched vector env of their own.
+
+        RLlib 2.61 builds every runner's vector env with ``make_vec``, which knows only
+        ``SyncVectorMultiAgentEnv`` over separately made sub-envs. For ``env="mpe"``
+        with ``backend="numpy"`` this builds ``VectorMPEEnv`` instead (one world for
+        all sub-envs; see ``rllib_mappg.envs.vector_mpe_env``), with the rest of
+        RLlib's steps: the env pre-check, the initial-reset flag and the
+        ``on_environment_created`` callback.
+        """
+        env_ctx = self.config.env_config
+        if not isinstance(env_ctx, EnvContext):
+            env_ctx = EnvContext(env_ctx, worker_index=self.worker_index,
+                                 num_workers=self.config.num_env_runners,
+                                 remote=self.config.remote_worker_envs)
+        vector_env = make_vector_env(self.config.env, env_ctx, self.config.num_envs_per_env_runner)
+        if vector_env is None:
+            return super().make_env()
+        if self.env is not None:
+            self.env.close()
+        self.env = vector_env
+        self.num_envs = vector_env.num_envs
+        if not self.config.disable_env_checking:
+            for env in vector_env.envs:
+                check_multiagent_environments(env.unwrapped)
+        self._needs_initial_reset = True
+        make_callback(
+            "on_environment_created",
+            callbacks_objects=self._callbacks,
+            callbacks_functions=self.config.callbacks_on_environment_created,
+            kwargs=dict(env_runner=self, metrics_logger=self.metrics, env=vector_env.unwrapped,
+                        env_context=env_ctx),
+        )
 
     @override(MultiAgentEnvRunner)
     def sample(self, **kwargs) -> List[Any]:

@@ -94,8 +94,10 @@ from typing import Any
 import numpy as np
 
 from rllib_mappg.envs.base import COMMON_CONFIG_DEFAULTS, GlobalStateMultiAgentEnv, check_config_keys
+from rllib_mappg.envs.vector_mpe import VectorMPEParallel, VectorMPEWorld, mpe_action_indices
 
-__all__ = ["MPEEnv", "MPE_SCENARIOS", "MPE_VARIANTS", "make_raw_mpe", "MPEParallel"]
+__all__ = ["MPEEnv", "MPE_SCENARIOS", "MPE_VARIANTS", "MPE_BACKENDS", "make_raw_mpe", "MPEParallel",
+           "parse_mpe_config", "make_vector_mpe_world"]
 
 #: Supported scenarios -> fixed number of agents (None: set by ``N``).
 MPE_SCENARIOS: dict[str, int | None] = {
@@ -104,6 +106,7 @@ MPE_SCENARIOS: dict[str, int | None] = {
     "simple_reference_v3": 2,
 }
 MPE_VARIANTS = ("original", "mpe2")
+MPE_BACKENDS = ("mpe2", "numpy")
 
 _SL = "simple_speaker_listener_v4"
 _RLLIB_METRIC_NOTE = (
@@ -121,6 +124,7 @@ _DEFAULTS: dict[str, Any] = {
     "local_ratio": None,
     "dynamic_rescaling": False,
     "variant": "original",
+    "backend": "mpe2",
     **COMMON_CONFIG_DEFAULTS,
 }
 
@@ -181,6 +185,20 @@ def _import_scenario(scenario: str) -> Any:
     return mod
 
 
+def raw_local_ratio(scenario: str, variant: str, local_ratio: float | None) -> float | None:
+    """The ``local_ratio`` the raw env is built with (None: the scenario has no mix).
+
+    With ``variant="original"`` it is fixed by the team-reward transform (0.5 for
+    Spread, 1.0 for Reference, see the module docstring); with ``"mpe2"`` it is the
+    user's value or mpe2's default 0.5.
+    """
+    if scenario not in ("simple_spread_v3", "simple_reference_v3"):
+        return None
+    if variant == "original":
+        return 0.5 if scenario == "simple_spread_v3" else 1.0
+    return 0.5 if local_ratio is None else local_ratio
+
+
 def make_raw_mpe(
     scenario: str,
     *,
@@ -206,10 +224,7 @@ def make_raw_mpe(
     if scenario == "simple_spread_v3":
         kwargs["N"] = N
     if scenario in ("simple_spread_v3", "simple_reference_v3"):
-        if variant == "original":
-            kwargs["local_ratio"] = 0.5 if scenario == "simple_spread_v3" else 1.0
-        else:
-            kwargs["local_ratio"] = 0.5 if local_ratio is None else local_ratio
+        kwargs["local_ratio"] = raw_local_ratio(scenario, variant, local_ratio)
     raw = mod.raw_env(**kwargs)
     if variant == "original":
         raw.world.integrate_state = _OriginalIntegrator(raw.world)
@@ -259,18 +274,7 @@ class MPEParallel:
             raise RuntimeError("MPE episode is over; call reset() first.")
         # Validate every action before stepping any agent: a failure half-way
         # through the AEC cycle would leave the world in a partial step.
-        acts = []
-        for agent in self.possible_agents:  # the AEC cycle order
-            try:
-                act = int(actions[agent])
-            except KeyError:
-                raise ValueError(
-                    f"Missing action for agent {agent!r}; all agents act every step "
-                    f"(got actions for {sorted(actions)})."
-                ) from None
-            if not 0 <= act < self._n_actions[agent]:
-                raise ValueError(f"Action {act} of agent {agent!r} is outside Discrete({self._n_actions[agent]}).")
-            acts.append(act)
+        acts = mpe_action_indices(actions, self.possible_agents, self._n_actions)
         for act in acts:
             raw.step(act)
         obs = self._observe_all()
@@ -296,6 +300,73 @@ class MPEParallel:
     @property
     def unwrapped(self) -> Any:
         return self.raw
+
+
+def parse_mpe_config(env_config: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Check an "mpe" env_config and return it with defaults filled in and N resolved.
+
+    Raises ValueError, naming the key and what to change, for unknown keys,
+    scenarios, variants or backends and for values out of range.
+    """
+    cfg = check_config_keys(env_config or {}, _DEFAULTS, "mpe")
+    scenario = cfg["scenario"]
+    if scenario not in MPE_SCENARIOS:
+        raise ValueError(f"Unknown MPE scenario {scenario!r}. Valid scenarios: {sorted(MPE_SCENARIOS)}.")
+    variant = cfg["variant"]
+    if variant not in MPE_VARIANTS:
+        raise ValueError(f"Unknown MPE variant {variant!r}. Valid variants: {list(MPE_VARIANTS)}.")
+    if cfg["backend"] not in MPE_BACKENDS:
+        raise ValueError(
+            f"Unknown MPE backend {cfg['backend']!r}. Valid backends: {list(MPE_BACKENDS)} "
+            "('numpy': the package's vectorised MPE, 'mpe2': mpe2 itself)."
+        )
+
+    fixed_n = MPE_SCENARIOS[scenario]
+    n = cfg["N"]
+    if fixed_n is None:
+        n = 3 if n is None else n
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+            raise ValueError(f"env_config['N'] must be an int >= 2 for {scenario}, got {n!r}.")
+        n = int(n)
+    else:
+        if n is not None and n != fixed_n:
+            raise ValueError(
+                f"{scenario} has exactly {fixed_n} agents; env_config['N'] ({n!r}) only applies to "
+                f"simple_spread_v3 (leave it unset here)."
+            )
+        n = fixed_n
+    cfg["N"] = n
+
+    max_cycles = cfg["max_cycles"]
+    if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1:
+        raise ValueError(f"env_config['max_cycles'] must be a positive int, got {max_cycles!r}.")
+    cfg["max_cycles"] = int(max_cycles)
+
+    local_ratio = cfg["local_ratio"]
+    if local_ratio is not None:
+        if scenario not in ("simple_spread_v3", "simple_reference_v3"):
+            raise ValueError(
+                f"env_config['local_ratio'] only applies to simple_spread_v3 and simple_reference_v3, not {scenario}."
+            )
+        if variant == "original":
+            raise ValueError(
+                "env_config['local_ratio'] only applies with variant='mpe2': the original MPE reward "
+                "has no local/global mix (see rllib_mappg.envs.mpe). Leave it unset, or set variant='mpe2'."
+            )
+        if not 0.0 <= float(local_ratio) <= 1.0:
+            raise ValueError(f"env_config['local_ratio'] must be in [0, 1], got {local_ratio!r}.")
+        cfg["local_ratio"] = float(local_ratio)
+    return cfg
+
+
+def make_vector_mpe_world(cfg: Mapping[str, Any], num_envs: int) -> VectorMPEWorld:
+    """The vectorised world of ``num_envs`` sub-envs for a parsed env_config (see
+    :func:`parse_mpe_config`)."""
+    scenario, variant = cfg["scenario"], cfg["variant"]
+    return VectorMPEWorld(
+        scenario, num_envs, N=cfg["N"], max_cycles=cfg["max_cycles"], variant=variant,
+        local_ratio=raw_local_ratio(scenario, variant, cfg["local_ratio"]),
+    )
 
 
 class MPEEnv(GlobalStateMultiAgentEnv):
@@ -327,69 +398,57 @@ class MPEEnv(GlobalStateMultiAgentEnv):
             False), time_in_state (bool, default False): see
             :class:`GlobalStateMultiAgentEnv`. Speaker-Listener is the
             only scenario with unequal obs sizes (speaker 3, listener 11).
+        backend (str, default "mpe2"): "mpe2" steps mpe2's own world; "numpy" steps
+            the package's vectorised MPE (``rllib_mappg.envs.vector_mpe``), which
+            gives the same observations, states, rewards and, for the same seed, the
+            same initial layouts (tested step by step), and which env runners step
+            for all their sub-envs at once (``VectorMPEEnv``). It does not render.
+            ``dynamic_rescaling`` has no effect there.
+
+    Args:
+        env_config: the keys above.
+        vector_world: with ``backend="numpy"``, the world this env is one sub-env
+            of (``VectorMPEEnv`` passes it; default: a world of its own).
+        index: this env's sub-env index in ``vector_world``.
 
     Attributes:
         team_return_convention (str): the team-return definition of this instance.
         episode_limit (int): ``max_cycles``.
-        scenario (str), n_agents (int), variant (str).
+        scenario (str), n_agents (int), variant (str), backend (str).
     """
 
-    def __init__(self, env_config: Mapping[str, Any] | None = None) -> None:
-        cfg = check_config_keys(env_config or {}, _DEFAULTS, "mpe")
-        scenario = cfg["scenario"]
-        if scenario not in MPE_SCENARIOS:
-            raise ValueError(f"Unknown MPE scenario {scenario!r}. Valid scenarios: {sorted(MPE_SCENARIOS)}.")
-        variant = cfg["variant"]
-        if variant not in MPE_VARIANTS:
-            raise ValueError(f"Unknown MPE variant {variant!r}. Valid variants: {list(MPE_VARIANTS)}.")
-
-        fixed_n = MPE_SCENARIOS[scenario]
-        n = cfg["N"]
-        if fixed_n is None:
-            n = 3 if n is None else n
-            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
-                raise ValueError(f"env_config['N'] must be an int >= 2 for {scenario}, got {n!r}.")
-            n = int(n)
-        else:
-            if n is not None and n != fixed_n:
-                raise ValueError(
-                    f"{scenario} has exactly {fixed_n} agents; env_config['N'] ({n!r}) only applies to "
-                    f"simple_spread_v3 (leave it unset here)."
-                )
-            n = fixed_n
-
-        max_cycles = cfg["max_cycles"]
-        if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1:
-            raise ValueError(f"env_config['max_cycles'] must be a positive int, got {max_cycles!r}.")
-
-        local_ratio = cfg["local_ratio"]
-        if local_ratio is not None:
-            if scenario not in ("simple_spread_v3", "simple_reference_v3"):
-                raise ValueError(
-                    f"env_config['local_ratio'] only applies to simple_spread_v3 and simple_reference_v3, not {scenario}."
-                )
-            if variant == "original":
-                raise ValueError(
-                    "env_config['local_ratio'] only applies with variant='mpe2': the original MPE reward "
-                    "has no local/global mix (see rllib_mappg.envs.mpe). Leave it unset, or set variant='mpe2'."
-                )
-            if not 0.0 <= float(local_ratio) <= 1.0:
-                raise ValueError(f"env_config['local_ratio'] must be in [0, 1], got {local_ratio!r}.")
-            local_ratio = float(local_ratio)
-
+    def __init__(self, env_config: Mapping[str, Any] | None = None, *,
+                 vector_world: VectorMPEWorld | None = None, index: int = 0) -> None:
+        cfg = parse_mpe_config(env_config)
+        scenario, variant, n = cfg["scenario"], cfg["variant"], cfg["N"]
+        max_cycles, local_ratio = cfg["max_cycles"], cfg["local_ratio"]
         self.scenario = scenario
         self.variant = variant
         self.n_agents = n
-        raw = make_raw_mpe(
-            scenario,
-            N=n,
-            max_cycles=int(max_cycles),
-            local_ratio=local_ratio,
-            dynamic_rescaling=bool(cfg["dynamic_rescaling"]),
-            variant=variant,
-        )
+        self.backend = cfg["backend"]
+        if self.backend == "numpy":
+            world = vector_world if vector_world is not None else make_vector_mpe_world(cfg, 1)
+            held = (world.scenario, world.n_agents, world.variant, world.max_cycles)
+            if held != (scenario, n, variant, max_cycles):
+                raise ValueError(
+                    f"vector_world holds (scenario, N, variant, max_cycles) = {held}; env_config asks "
+                    f"for {(scenario, n, variant, max_cycles)}: build the world from the same env_config "
+                    "(rllib_mappg.envs.mpe.make_vector_mpe_world)."
+                )
+            par_env: Any = VectorMPEParallel(world, index)
+        else:
+            if vector_world is not None:
+                raise ValueError("vector_world needs env_config['backend'] = 'numpy'.")
+            par_env = MPEParallel(make_raw_mpe(
+                scenario,
+                N=n,
+                max_cycles=max_cycles,
+                local_ratio=local_ratio,
+                dynamic_rescaling=bool(cfg["dynamic_rescaling"]),
+                variant=variant,
+            ))
         super().__init__(
-            MPEParallel(raw),
+            par_env,
             pad_observations=cfg["pad_observations"],
             agent_id_in_obs=cfg["agent_id_in_obs"],
             time_in_state=cfg["time_in_state"],

@@ -1,4 +1,5 @@
-"""Every sub-env of every env runner samples its own random stream (MPE and MaMuJoCo).
+"""Every sub-env of every env runner samples its own random stream (MPE with both
+backends, and MaMuJoCo).
 
 RLlib alone gives all sub-envs one stream without a seed (its env pre-check resets
 each with seed 42) and overlapping streams across runners with one.
@@ -17,6 +18,8 @@ WALKER = {"scenario": "Walker2d", "agent_conf": "2x3", "max_episode_steps": 30}
 def config_for(env, seed, num_envs=4, num_env_runners=2):
     if env == "mpe":
         config = tiny()
+    elif env == "mpe_numpy":
+        config = tiny(env_config={"scenario": "simple_spread_v3", "N": 3, "backend": "numpy"})
     else:
         config = tiny(env="mamujoco", share_policy=False, env_config=WALKER)
     return (config.env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=num_envs)
@@ -52,7 +55,7 @@ def test_seeder_streams_differ_by_runner_env_and_evaluation_and_repeat_with_a_se
     assert SubEnvSeeder(None, 1, False).next_seeds(4) != SubEnvSeeder(None, 1, False).next_seeds(4)
 
 
-@pytest.mark.parametrize("env,limit", [("mpe", 25), ("mamujoco", 30)])
+@pytest.mark.parametrize("env,limit", [("mpe", 25), ("mpe_numpy", 25), ("mamujoco", 30)])
 @pytest.mark.parametrize("seed", [None, 5])
 @pytest.mark.parametrize("runner_cls", [LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner])
 def test_all_sub_envs_of_two_runners_start_distinct_episodes(env, limit, seed, runner_cls):
@@ -69,7 +72,7 @@ def test_all_sub_envs_of_two_runners_start_distinct_episodes(env, limit, seed, r
     assert len(set(states)) == len(states)
 
 
-@pytest.mark.parametrize("env,limit", [("mpe", 25), ("mamujoco", 30)])
+@pytest.mark.parametrize("env,limit", [("mpe", 25), ("mpe_numpy", 25), ("mamujoco", 30)])
 def test_same_seed_same_episodes_other_seed_other_episodes(env, limit):
     def run(seed):
         config = config_for(env, seed)
@@ -85,8 +88,9 @@ def test_same_seed_same_episodes_other_seed_other_episodes(env, limit):
     assert set(run(8)).isdisjoint(first)
 
 
-def test_remote_runners_of_an_unseeded_algorithm_sample_distinct_layouts():
-    algo = config_for("mpe", None).build_algo()
+@pytest.mark.parametrize("env", ["mpe", "mpe_numpy"])
+def test_remote_runners_of_an_unseeded_algorithm_sample_distinct_layouts(env):
+    algo = config_for(env, None).build_algo()
     try:
         per_runner = algo.env_runner_group.foreach_env_runner(
             lambda r: initial_states(r), local_env_runner=False)

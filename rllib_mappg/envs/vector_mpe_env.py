@@ -1,0 +1,96 @@
+"""The numpy MPE as the vector env of an RLlib env runner: all sub-envs in one world.
+
+RLlib 2.61's ``MultiAgentEnvRunner.make_env`` builds every runner's vector env with
+``make_vec``, which only knows ``SyncVectorMultiAgentEnv`` over independently made
+sub-envs. ``SeededMultiAgentEnvRunner.make_env`` (and so the lean runner) asks
+:func:`make_vector_env` first; for ``env="mpe"`` with ``backend="numpy"`` it gets a
+:class:`VectorMPEEnv`, whose sub-envs are ordinary ``MPEEnv`` objects sharing one
+:class:`~rllib_mappg.envs.vector_mpe.VectorMPEWorld`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+from ray.rllib.env.vector.sync_vector_multi_agent_env import SyncVectorMultiAgentEnv
+
+from rllib_mappg.envs.mpe import MPEEnv, make_vector_mpe_world, parse_mpe_config
+
+__all__ = ["VectorMPEEnv", "make_vector_env"]
+
+
+class VectorMPEEnv(SyncVectorMultiAgentEnv):
+    """``num_envs`` MPE sub-envs stepped with one array operation per physics step.
+
+    A ``SyncVectorMultiAgentEnv`` (same reset/step/auto-reset contract, so RLlib's
+    stock ``MultiAgentEnvRunner`` uses it unchanged) whose ``envs`` are ``MPEEnv``
+    instances with ``backend="numpy"``, all views of one world. :meth:`step` and
+    :meth:`step_envs` first advance every stepping sub-env of the world together,
+    then let each ``MPEEnv`` build its own outputs (observation dicts, team reward,
+    episode flags and all of the adapter's checks) from the staged result.
+
+    Args:
+        env_config: an "mpe" env_config; ``backend`` must be "numpy" (or unset:
+            this class is the numpy backend).
+        num_envs: the number of sub-envs (>= 1).
+    """
+
+    def __init__(self, env_config: Mapping[str, Any] | None, num_envs: int) -> None:
+        cfg = dict(env_config or {})
+        if cfg.get("backend", "numpy") != "numpy":
+            raise ValueError(f"VectorMPEEnv is the numpy backend; env_config has backend={cfg['backend']!r}.")
+        cfg["backend"] = "numpy"
+        self.world = make_vector_mpe_world(parse_mpe_config(cfg), int(num_envs))
+        views = [MPEEnv(cfg, vector_world=self.world, index=i) for i in range(int(num_envs))]
+        super().__init__(env_fns=[(lambda e=e: e) for e in views])
+        self._views = [env.par_env for env in self.envs]
+
+    def _stage(self, requests: Sequence[Optional[Dict[str, Any]]]) -> None:
+        """One world step for every sub-env with an action dict (None: not stepped)."""
+        idx = [i for i, r in enumerate(requests) if r is not None and self._views[i].agents]
+        if not idx:
+            return
+        views = self._views
+        acts = np.array([views[i].step_actions(requests[i]) for i in idx], dtype=np.int64)
+        rewards = self.world.step(np.array(idx), acts)
+        obs = self.world.observations(np.array(idx))
+        state = np.concatenate(obs, axis=1)
+        for k, i in enumerate(idx):
+            views[i].stage([o[k] for o in obs], state[k], rewards[k])
+
+    def step(self, actions: List[Dict[str, Any]]):
+        """``SyncVectorMultiAgentEnv.step`` (next-step auto-reset), physics batched."""
+        self._stage([None if self._autoreset_envs[i] else a for i, a in enumerate(actions)])
+        return super().step(actions)
+
+    def step_envs(self, requests: Sequence[Optional[Dict[str, Any]]]) -> List[tuple]:
+        """Reset (request None) or step (request: the action dict) every sub-env.
+
+        Returns one ``(obs, infos)`` per reset sub-env and one
+        ``(obs, rewards, terminateds, truncateds, infos)`` per stepped one, in
+        sub-env order: what calling each sub-env's ``reset()``/``step()`` in turn
+        returns, with the physics of all stepped sub-envs done in one call. Used by
+        ``LeanMultiAgentEnvRunner``.
+        """
+        if len(requests) != self.num_envs:
+            raise ValueError(f"step_envs needs one request per sub-env ({self.num_envs}), got {len(requests)}.")
+        self._stage(requests)
+        envs = self.envs
+        return [envs[i].reset() if r is None else envs[i].step(r) for i, r in enumerate(requests)]
+
+
+def make_vector_env(env: Any, env_config: Mapping[str, Any] | None, num_envs: int) -> Optional[VectorMPEEnv]:
+    """The package's batched vector env for a runner's ``config.env``, or None.
+
+    ``env`` is what ``AlgorithmConfig.environment(env=...)`` holds: the registered
+    name "mpe" or the ``MPEEnv`` class select :class:`VectorMPEEnv` when
+    ``env_config["backend"] == "numpy"``; everything else returns None (the runner
+    then builds RLlib's own vector env).
+    """
+    if not (env == "mpe" or env is MPEEnv):
+        return None
+    if dict(env_config or {}).get("backend", "mpe2") != "numpy":
+        return None
+    return VectorMPEEnv(env_config, num_envs)
