@@ -1,6 +1,7 @@
 """Sampling and training throughput of rllib_mappg on this machine, in one run.
 
-For each env (Spread-3, Spread-8, Walker2d 2x3), on the same cores and in one run:
+For each env (Spread-3, Spread-8, each with mpe2 and with the numpy MPE, and
+Walker2d 2x3), on the same cores and in one run:
 
 (a) raw   - the env limit: the package's env adapter stepped with pre-drawn random
             actions (resets included), one env per process, one process per env
@@ -15,6 +16,11 @@ For each env (Spread-3, Spread-8, Walker2d 2x3), on the same cores and in one ru
             uses Spread-3's), with the package's default resources;
 (e) maddpg - MADDPG ``train()`` iterations at its tuned sizes (maddpg_spread.yaml,
             maddpg_walker.yaml): env steps/s and gradient updates/s;
+(f) numpy MPE - raw env steps/s on one core of the numpy MPE (64 sub-envs in one
+            vector env, and its bare world arrays) beside mpe2 for Spread-3/6/8,
+            Speaker-Listener and Reference. The "numpy MPE" envs of (a)-(e) are
+            Spread with ``backend: numpy``, whose (a) steps the runner's vector env
+            as the lean runner does;
 
 (b) and (c) use the package defaults: ``num_env_runners`` remote runners x
 ``num_envs_per_env_runner`` envs, ``num_cpus_per_env_runner`` each. (a), (b) and
@@ -67,6 +73,20 @@ ENVS: Dict[str, Dict[str, Any]] = {
         "label": "Spread-8",
         "env": "mpe",
         "env_config": {"scenario": "simple_spread_v3", "N": 8},
+        "tuned": "tuned_examples/mappg_spread.yaml",
+        "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
+    },
+    "spread3_numpy": {
+        "label": "Spread-3, numpy MPE",
+        "env": "mpe",
+        "env_config": {"scenario": "simple_spread_v3", "N": 3, "backend": "numpy"},
+        "tuned": "tuned_examples/mappg_spread.yaml",
+        "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
+    },
+    "spread8_numpy": {
+        "label": "Spread-8, numpy MPE",
+        "env": "mpe",
+        "env_config": {"scenario": "simple_spread_v3", "N": 8, "backend": "numpy"},
         "tuned": "tuned_examples/mappg_spread.yaml",
         "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
     },
@@ -172,6 +192,9 @@ def _raw_worker(name: str, seconds: float, seed: int, num_envs: int, barrier, qu
     from rllib_mappg.envs import make_env
 
     spec = ENVS[name]
+    if spec["env_config"].get("backend") == "numpy":
+        queue.put(_raw_vector_worker(spec, seconds, seed, num_envs, barrier))
+        return
     envs = [make_env(spec["env"], spec["env_config"]) for _ in range(num_envs)]
     for i, env in enumerate(envs):
         env.reset(seed=seed + i)
@@ -203,6 +226,46 @@ def _raw_worker(name: str, seconds: float, seed: int, num_envs: int, barrier, qu
     run(deadline=t0 + seconds)
     elapsed = time.perf_counter() - t0
     queue.put({"steps": n, "seconds": elapsed, "rss_mb": _maxrss_mb()})
+
+
+def _raw_vector_worker(spec, seconds: float, seed: int, num_envs: int, barrier) -> Dict[str, Any]:
+    """(a) for the numpy MPE: its vector env of ``num_envs`` sub-envs, stepped with one
+    ``step_envs`` call per step (as the lean runner steps it), resets included."""
+    import numpy as np
+
+    from rllib_mappg.envs.vector_mpe_env import VectorMPEEnv
+
+    vec = VectorMPEEnv(spec["env_config"], num_envs)
+    vec.reset(seed=[seed + i for i in range(num_envs)])
+    agents = vec.envs[0].possible_agents
+    rng = np.random.default_rng(seed)
+    n_act = {a: vec.envs[0].action_spaces[a].n for a in agents}
+    actions = [{a: int(rng.integers(n_act[a])) for a in agents} for _ in range(1000)]
+    done = [False] * num_envs
+    n = 0
+
+    def run(limit_steps=None, deadline=None):
+        nonlocal n
+        while True:
+            requests = [None if done[i] else actions[(n + i) % 1000] for i in range(num_envs)]
+            results = vec.step_envs(requests)
+            for i, res in enumerate(results):
+                if requests[i] is None:
+                    done[i] = False
+                    continue
+                n += 1
+                done[i] = res[2]["__all__"] or res[3]["__all__"]
+            if limit_steps is not None and n >= limit_steps:
+                return
+            if deadline is not None and time.perf_counter() >= deadline:
+                return
+
+    run(limit_steps=200)
+    barrier.wait()
+    n = 0
+    t0 = time.perf_counter()
+    run(deadline=t0 + seconds)
+    return {"steps": n, "seconds": time.perf_counter() - t0, "rss_mb": _maxrss_mb()}
 
 
 def measure_raw(name: str, seconds: float, procs: int, seed: int, num_envs: int = 1) -> Dict[str, Any]:
@@ -435,6 +498,80 @@ def measure_maddpg(name: str, args) -> Dict[str, Any]:
         algo.stop()
 
 
+# ------------------------------------------------------- (f) numpy MPE on one core
+VECTOR_MPE_SCENARIOS = {
+    "Spread-3": {"scenario": "simple_spread_v3", "N": 3},
+    "Spread-6": {"scenario": "simple_spread_v3", "N": 6},
+    "Spread-8": {"scenario": "simple_spread_v3", "N": 8},
+    "Speaker-Listener": {"scenario": "simple_speaker_listener_v4"},
+    "Reference": {"scenario": "simple_reference_v3"},
+}
+
+
+def measure_vector_mpe(args, num_envs: int = 64) -> Dict[str, Any]:
+    """(f) raw env steps/s on one core (this process): the mpe2-backed ``mpe`` env
+    stepped one env at a time, against the numpy MPE's vector env of ``num_envs``
+    sub-envs (one ``step_envs`` call per step, full adapter outputs) and its bare
+    world arrays; interleaved repeats, medians, random actions, resets included."""
+    import numpy as np
+
+    from rllib_mappg.envs import MPEEnv
+    from rllib_mappg.envs.vector_mpe_env import VectorMPEEnv
+
+    seconds = 0.5 if args.quick else 3.0
+
+    def mpe2_rate(cfg, rng):
+        env = MPEEnv(cfg)
+        env.reset(seed=0)
+        acts = [{a: int(rng.integers(env.action_spaces[a].n)) for a in env.possible_agents}
+                for _ in range(100)]
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            _, _, te, tr, _ = env.step(acts[n % 100])
+            n += 1
+            if tr["__all__"] or te["__all__"]:
+                env.reset()
+        return n / (time.perf_counter() - t0)
+
+    def vector_rate(cfg, rng, world_only):
+        vec = VectorMPEEnv({**cfg, "backend": "numpy"}, num_envs)
+        vec.reset(seed=list(range(num_envs)))
+        env0 = vec.envs[0]
+        acts = [{a: int(rng.integers(env0.action_spaces[a].n)) for a in env0.possible_agents}
+                for _ in range(num_envs)]
+        world, idx = vec.world, np.arange(num_envs)
+        arr = np.array([[d[a] for a in env0.possible_agents] for d in acts])
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            for _ in range(env0.episode_limit):
+                if world_only:
+                    world.step(idx, arr)
+                    world.observations(idx)
+                else:
+                    vec.step_envs(acts)
+                n += num_envs
+            if world_only:
+                world.reset(idx)
+            else:
+                vec.step_envs([None] * num_envs)
+        return n / (time.perf_counter() - t0)
+
+    out: Dict[str, Any] = {"num_envs": num_envs, "seconds_per_measurement": seconds}
+    for label, cfg in VECTOR_MPE_SCENARIOS.items():
+        runs: Dict[str, List[float]] = {"mpe2": [], "vector_env": [], "world": []}
+        for rep in range(args.repeats):
+            rng = np.random.default_rng(rep)
+            runs["mpe2"].append(mpe2_rate(cfg, rng))
+            runs["vector_env"].append(vector_rate(cfg, rng, world_only=False))
+            runs["world"].append(vector_rate(cfg, rng, world_only=True))
+        row = {k: _median(v) for k, v in runs.items()}
+        row["repeats"] = {k: [round(x) for x in v] for k, v in runs.items()}
+        out[label] = row
+        print(f"  [numpy MPE] {label}: mpe2 {row['mpe2']:.0f}/s, vector env {row['vector_env']:.0f}/s "
+              f"({row['vector_env'] / row['mpe2']:.1f}x), world {row['world']:.0f}/s", flush=True)
+    return out
+
+
 # --------------------------------------------------------------------- report
 def _fmt(x: float, nd: int = 0) -> str:
     return f"{x:,.{nd}f}" if x == x else "n/a"
@@ -492,6 +629,18 @@ def tables(results: Dict[str, Any]) -> str:
                          f"{e['updates_per_iteration']} | {e['batch']} | {_fmt(e['steps_per_s'])} | "
                          f"{e['steps_per_s'] / a:.0%} | {_fmt(e['updates_per_s'], 1)} | "
                          f"{e['share_sampling']:.0%} / {e['share_updates']:.0%} |")
+    v = results.get("vector_mpe")
+    if v:
+        lines.append("")
+        lines.append(f"Numpy MPE (f): raw env steps/s on one core, {v['num_envs']} sub-envs in one "
+                     "vector env against mpe2 stepped one env at a time (median of interleaved repeats)")
+        lines.append("")
+        lines.append("| scenario | mpe2 (`mpe` env) | numpy vector env | speed-up | numpy world arrays only | speed-up |")
+        lines.append("|---|---:|---:|---:|---:|---:|")
+        for label in VECTOR_MPE_SCENARIOS:
+            r = v[label]
+            lines.append(f"| {label} | {_fmt(r['mpe2'])} | {_fmt(r['vector_env'])} | "
+                         f"{r['vector_env'] / r['mpe2']:.1f}x | {_fmt(r['world'])} | {r['world'] / r['mpe2']:.0f}x |")
     lines.append("")
     lines.append("Peak RSS per process, MB")
     lines.append("")
@@ -533,11 +682,13 @@ def main(argv=None) -> int:
                    help="env steps per runner per sample() call (default: train batch / runners)")
     p.add_argument("--sample-calls", type=int, default=None, help="sample() calls per measurement (2)")
     p.add_argument("--cycles", type=int, default=None, help="aux cycles of training measured (2)")
-    p.add_argument("--skip-training", action="store_true", help="only (a)-(c)")
+    p.add_argument("--skip-training", action="store_true", help="only (a)-(c) (and (f))")
+    p.add_argument("--skip-vector-mpe", action="store_true", help="leave out (f)")
     p.add_argument("--json", default="throughput.json", help="output file (throughput.json)")
     args = p.parse_args(argv)
     q = args.quick
-    args.envs = args.envs or (["spread3"] if q else ["spread3", "spread8", "walker"])
+    args.envs = args.envs or (["spread3"] if q else ["spread3", "spread8", "spread3_numpy",
+                                                     "spread8_numpy", "walker"])
     args.repeats = args.repeats or (1 if q else 3)
     args.raw_seconds = args.raw_seconds or (1.0 if q else 5.0)
     args.sample_calls = args.sample_calls or (1 if q else 2)
@@ -566,6 +717,9 @@ def main(argv=None) -> int:
     ray.init(num_cpus=os.cpu_count() or 2, include_dashboard=False, log_to_driver=False,
              ignore_reinit_error=True)
     try:
+        if not args.skip_vector_mpe:
+            print("== numpy MPE, one core", flush=True)
+            results["vector_mpe"] = measure_vector_mpe(args)
         for name in args.envs:
             print(f"== {ENVS[name]['label']}", flush=True)
             entry: Dict[str, Any] = {}

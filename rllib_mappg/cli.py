@@ -296,7 +296,10 @@ def _first_line(error: BaseException) -> str:
     return lines[-1] if lines else repr(error)
 
 
-def cmd_train_file(args: argparse.Namespace) -> int:
+def train_file_experiments(args: argparse.Namespace) -> Dict[str, Dict[str, Any]]:
+    """The experiments `rllib train file` runs: the file's, with --stop and --config
+    applied (--config merged key by key into nested dicts such as env_config), each
+    validated."""
     experiments = load_experiments(args.file)
     stop_override = parse_json_object(args.stop, "--stop", '{"num_env_steps_sampled_lifetime": 40000}')
     config_override = parse_json_object(args.config, "--config", '{"seed": 1}')
@@ -306,6 +309,11 @@ def cmd_train_file(args: argparse.Namespace) -> int:
         if config_override:
             exp["config"] = _deep_update(dict(exp.get("config") or {}), config_override)
         validate_experiment(exp)
+    return experiments
+
+
+def cmd_train_file(args: argparse.Namespace) -> int:
+    experiments = train_file_experiments(args)
     status = 0
     for name, exp in experiments.items():
         exp_status, paths = run_experiment(

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import yaml
 
-from rllib_mappg.cli import load_experiments, validate_experiment
+from rllib_mappg.cli import build_parser, load_experiments, train_file_experiments, validate_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -35,6 +35,21 @@ def test_every_yaml_the_readme_names_exists_and_validates():
         experiments = load_experiments(str(ROOT / name))
         for exp in experiments.values():
             validate_experiment(exp)
+
+
+def test_every_train_file_command_of_the_readme_parses_and_validates(monkeypatch):
+    """Each `rllib train file ...` line as the CLI reads it: file, --stop and --config
+    (merged into the file's config), validated; only the run itself is left out."""
+    import shlex
+
+    monkeypatch.chdir(ROOT)
+    commands = [c for block in bash_blocks() for c in block.replace("\\\n", " ").splitlines()
+                if c.strip().startswith("rllib train file")]
+    assert len(commands) >= 5
+    for cmd in commands:
+        words = shlex.split(cmd.split("&&")[0].split("#")[0])[1:]
+        args = build_parser().parse_args(words)
+        assert train_file_experiments(args), cmd
 
 
 def test_every_tuned_example_validates_and_mappo_twins_only_turn_the_aux_phase_off():

@@ -13,8 +13,9 @@ from typing import Any
 from rllib_mappg.envs.base import EnvOutputError, GlobalStateMultiAgentEnv, check_action_space
 from rllib_mappg.envs.mamujoco import MaMuJoCoEnv
 from rllib_mappg.envs.mpe import MPEEnv
+from rllib_mappg.envs.vector_mpe_env import VectorMPEEnv
 
-__all__ = ["GlobalStateMultiAgentEnv", "MPEEnv", "MaMuJoCoEnv", "ENV_CREATORS", "EnvOutputError",
+__all__ = ["GlobalStateMultiAgentEnv", "MPEEnv", "MaMuJoCoEnv", "VectorMPEEnv", "ENV_CREATORS", "EnvOutputError",
            "check_action_space", "make_env", "register_envs"]
 
 #: Registered env name -> env class (each takes the env_config dict).
