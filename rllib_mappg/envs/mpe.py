@@ -75,6 +75,12 @@ Speaker-Listener: speaker and listener have different action spaces
 (Discrete(3) vs Discrete(5)), so they cannot share one RLlib module even with
 ``pad_observations`` and ``agent_id_in_obs``; map them to two modules.
 
+Backends: ``backend="mpe2"`` (default) steps mpe2's world as described here;
+``backend="numpy"`` steps the package's vectorised copy of the same rules
+(``rllib_mappg.envs.vector_mpe``: all of an env runner's sub-envs in one set of
+arrays, the same observations, states, rewards and seeded layouts). Everything below
+about variants, rewards and spaces holds for both.
+
 Stepping: the adapter drives mpe2's raw AEC env directly (one ``step`` per agent,
 then one ``observe`` per agent) instead of going through PettingZoo's
 ``aec_to_parallel`` wrapper, which observes every agent twice per step and adds
