@@ -75,8 +75,8 @@ Speaker-Listener: speaker and listener have different action spaces
 (Discrete(3) vs Discrete(5)), so they cannot share one RLlib module even with
 ``pad_observations`` and ``agent_id_in_obs``; map them to two modules.
 
-Backends: ``backend="mpe2"`` (default) steps mpe2's world as described here;
-``backend="numpy"`` steps the package's vectorised copy of the same rules
+Backends: ``backend="mpe2"`` steps mpe2's world as described here;
+``backend="numpy"`` (the default) steps the package's vectorised copy of the same rules
 (``rllib_mappg.envs.vector_mpe``: all of an env runner's sub-envs in one set of
 arrays, the same observations, states, rewards and seeded layouts). Everything below
 about variants, rewards and spaces holds for both.
@@ -130,7 +130,7 @@ _DEFAULTS: dict[str, Any] = {
     "local_ratio": None,
     "dynamic_rescaling": False,
     "variant": "original",
-    "backend": "mpe2",
+    "backend": "numpy",
     **COMMON_CONFIG_DEFAULTS,
 }
 
@@ -404,7 +404,7 @@ class MPEEnv(GlobalStateMultiAgentEnv):
             False), time_in_state (bool, default False): see
             :class:`GlobalStateMultiAgentEnv`. Speaker-Listener is the
             only scenario with unequal obs sizes (speaker 3, listener 11).
-        backend (str, default "mpe2"): "mpe2" steps mpe2's own world; "numpy" steps
+        backend (str, default "numpy"): "mpe2" steps mpe2's own world; "numpy" steps
             the package's vectorised MPE (``rllib_mappg.envs.vector_mpe``), which
             gives the same observations, states, rewards and, for the same seed, the
             same initial layouts (tested step by step), and which env runners step

@@ -91,6 +91,6 @@ def make_vector_env(env: Any, env_config: Mapping[str, Any] | None, num_envs: in
     """
     if not (env == "mpe" or env is MPEEnv):
         return None
-    if dict(env_config or {}).get("backend", "mpe2") != "numpy":
+    if dict(env_config or {}).get("backend", "numpy") != "numpy":
         return None
     return VectorMPEEnv(env_config, num_envs)

@@ -31,6 +31,13 @@ def spread_config():
     return tiny().env_runners(num_envs_per_env_runner=3)
 
 
+def spread_mpe2_config():
+    """Spread on mpe2 itself: the lean runner steps each sub-env in turn (the numpy
+    default is stepped with one VectorMPEEnv.step_envs call)."""
+    return tiny(env_config={"scenario": "simple_spread_v3", "N": 3, "backend": "mpe2"}).env_runners(
+        num_envs_per_env_runner=3)
+
+
 def walker_config():
     return tiny(env="mamujoco", share_policy=False, env_config=WALKER).env_runners(
         num_envs_per_env_runner=3)
@@ -109,7 +116,8 @@ def sample_both(stock, lean, calls, explore, num_timesteps=100, seed=100):
     return out
 
 
-@pytest.mark.parametrize("make_config", [spread_config, walker_config], ids=["spread", "walker"])
+@pytest.mark.parametrize("make_config", [spread_config, spread_mpe2_config, walker_config],
+                         ids=["spread", "spread-mpe2", "walker"])
 @pytest.mark.parametrize("explore", [False, True], ids=["greedy", "explore"])
 def test_same_episodes_as_stock_runner(make_config, explore):
     stock, lean = runner_pair(make_config())

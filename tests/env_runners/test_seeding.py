@@ -17,7 +17,7 @@ WALKER = {"scenario": "Walker2d", "agent_conf": "2x3", "max_episode_steps": 30}
 
 def config_for(env, seed, num_envs=4, num_env_runners=2):
     if env == "mpe":
-        config = tiny()
+        config = tiny(env_config={"scenario": "simple_spread_v3", "N": 3, "backend": "mpe2"})
     elif env == "mpe_numpy":
         config = tiny(env_config={"scenario": "simple_spread_v3", "N": 3, "backend": "numpy"})
     else:

@@ -42,9 +42,10 @@ def _mpe2_parallel(scenario, **kwargs):
     return mod.parallel_env(continuous_actions=False, dynamic_rescaling=False, **kwargs)
 
 
+@pytest.mark.parametrize("backend", ["mpe2", "numpy"])
 @pytest.mark.parametrize("cfg,obs_dims,state_dim", SHAPE_CASES, ids=lambda x: str(x))
-def test_shapes_dtypes_and_state(cfg, obs_dims, state_dim):
-    env = MPEEnv(cfg)
+def test_shapes_dtypes_and_state(cfg, obs_dims, state_dim, backend):
+    env = MPEEnv({**cfg, "backend": backend})
     assert isinstance(env, GlobalStateMultiAgentEnv)
     assert env.possible_agents == list(obs_dims)
     assert env.state_dim == state_dim
@@ -54,7 +55,8 @@ def test_shapes_dtypes_and_state(cfg, obs_dims, state_dim):
         assert set(obs) == set(env.possible_agents)
         state0 = obs[env.possible_agents[0]]["state"]
         # state() of the env itself (mpe2 recomputes every observation there).
-        np.testing.assert_array_equal(state0, env.par_env.raw.state())
+        raw = env.par_env.raw if backend == "mpe2" else env.par_env
+        np.testing.assert_array_equal(state0, raw.state())
         for a, o in obs.items():
             assert o["obs"].dtype == np.float32 and o["state"].dtype == np.float32
             assert o["obs"].shape == (obs_dims[a],)
@@ -185,7 +187,7 @@ def test_original_physics_and_landmark_spawn():
     # mpe2's integrator only on the second.
     moved = {}
     for variant in ("original", "mpe2"):
-        env = MPEEnv({"scenario": SL, "variant": variant})
+        env = MPEEnv({"scenario": SL, "variant": variant, "backend": "mpe2"})
         env.reset(seed=0)
         listener = env.par_env.raw.world.agents[1]
         p0 = listener.state.p_pos.copy()
@@ -195,8 +197,8 @@ def test_original_physics_and_landmark_spawn():
     np.testing.assert_allclose(moved["mpe2"], [0.0, 0.0], atol=1e-12)
 
     # Original Spread spawns landmarks at 0.8 x mpe2's draws (same random numbers).
-    orig = MPEEnv({"scenario": SPREAD, "N": 3})
-    plain = MPEEnv({"scenario": SPREAD, "N": 3, "variant": "mpe2"})
+    orig = MPEEnv({"scenario": SPREAD, "N": 3, "backend": "mpe2"})
+    plain = MPEEnv({"scenario": SPREAD, "N": 3, "variant": "mpe2", "backend": "mpe2"})
     for seed in range(5):
         orig.reset(seed=seed)
         plain.reset(seed=seed)

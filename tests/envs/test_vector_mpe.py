@@ -84,7 +84,7 @@ def test_200_episodes_step_for_step_like_mpe2(cfg, policy):
     """200 episodes of mpe2 (one after another) and the same 200 as the sub-envs of one
     vector env, from the same seeds: same layouts, observations, states, rewards, flags."""
     episodes, seed0 = 200, 1000
-    ref = MPEEnv(cfg)
+    ref = MPEEnv({**cfg, "backend": "mpe2"})
     rng = np.random.default_rng(0)
     recorded = []  # per episode: [(reset obs, infos), (step outputs)...], actions
     for ep in range(episodes):
@@ -116,7 +116,7 @@ def test_200_episodes_step_for_step_like_mpe2(cfg, policy):
     {"scenario": SL, "pad_observations": True, "agent_id_in_obs": True, "max_cycles": 7},
 ], ids=["spread-mpe2-lr0.3", "reference-mpe2", "sl-mpe2", "spread4-pad-id-time", "sl-pad-id-len7"])
 def test_variants_and_adapter_options_match_mpe2(cfg):
-    ref = MPEEnv(cfg)
+    ref = MPEEnv({**cfg, "backend": "mpe2"})
     one = MPEEnv({**cfg, "backend": "numpy"})
     assert one.observation_spaces == ref.observation_spaces and one.action_spaces == ref.action_spaces
     assert one.team_return_convention == ref.team_return_convention
@@ -164,7 +164,7 @@ def test_auto_reset_after_truncation_continues_each_sub_envs_stream():
     after the last one resets, and the next episode's layout is the one mpe2 draws next
     from the same stream."""
     cfg = {"scenario": SPREAD, "N": 3, "max_cycles": 5}
-    refs = [MPEEnv(cfg) for _ in range(3)]
+    refs = [MPEEnv({**cfg, "backend": "mpe2"}) for _ in range(3)]
     vec = VectorMPEEnv({**cfg, "backend": "numpy"}, 3)
     obs, _ = vec.reset(seed=[11, 12, 13])
     for i, r in enumerate(refs):
@@ -217,7 +217,9 @@ def test_bad_actions_and_options_raise_clear_errors():
 
 
 def test_registry_and_runner_hook_pick_the_backend():
-    assert make_env("mpe", {"backend": "numpy"}).backend == "numpy"
+    assert make_env("mpe", {}).backend == "numpy"  # the default
+    assert make_env("mpe", {"backend": "mpe2"}).backend == "mpe2"
+    assert make_vector_env("mpe", {}, 2) is not None
     assert make_vector_env("mpe", {"backend": "numpy"}, 3).num_envs == 3
     assert make_vector_env(MPEEnv, {"backend": "numpy"}, 2) is not None
     assert make_vector_env("mpe", {"backend": "mpe2"}, 3) is None
