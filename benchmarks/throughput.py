@@ -63,16 +63,16 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 ENVS: Dict[str, Dict[str, Any]] = {
     "spread3": {
-        "label": "Spread-3",
+        "label": "Spread-3, mpe2",
         "env": "mpe",
-        "env_config": {"scenario": "simple_spread_v3", "N": 3},
+        "env_config": {"scenario": "simple_spread_v3", "N": 3, "backend": "mpe2"},
         "tuned": "tuned_examples/mappg_spread.yaml",
         "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
     },
     "spread8": {
-        "label": "Spread-8",
+        "label": "Spread-8, mpe2",
         "env": "mpe",
-        "env_config": {"scenario": "simple_spread_v3", "N": 8},
+        "env_config": {"scenario": "simple_spread_v3", "N": 8, "backend": "mpe2"},
         "tuned": "tuned_examples/mappg_spread.yaml",
         "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
     },
@@ -521,7 +521,7 @@ def measure_vector_mpe(args, num_envs: int = 64) -> Dict[str, Any]:
     seconds = 0.5 if args.quick else 3.0
 
     def mpe2_rate(cfg, rng):
-        env = MPEEnv(cfg)
+        env = MPEEnv({**cfg, "backend": "mpe2"})
         env.reset(seed=0)
         acts = [{a: int(rng.integers(env.action_spaces[a].n)) for a in env.possible_agents}
                 for _ in range(100)]
