@@ -239,3 +239,47 @@ def test_maddpg_is_a_registered_trainable():
     from ray.tune.registry import get_trainable_cls
 
     assert get_trainable_cls("MADDPG") is MADDPG
+
+
+def random_policy_team_return(episodes=400, seed=0):
+    """Uniformly random actions on Spread-3, the same env and return convention."""
+    from rllib_mappg.envs import MPEEnv
+
+    env = MPEEnv({"scenario": "simple_spread_v3", "N": 3})
+    rng = np.random.default_rng(seed)
+    total = 0.0
+    for ep in range(episodes):
+        env.reset(seed=seed * 1000 + ep)
+        for _ in range(env.episode_limit):
+            _, rew, *_ = env.step({a: int(rng.integers(5)) for a in env.possible_agents})
+            total += rew["agent_0"]
+    return total / episodes
+
+
+def test_a_short_spread3_run_beats_the_random_policy():
+    """20k env steps (640 updates of 64-unit networks, ~15 s): the greedy actors' team
+    return over 64 evaluation episodes beats uniformly random play by a wide margin
+    (measured over seeds 0-4: -171 to -184 against random's ~-216)."""
+    config = (
+        MADDPGConfig()
+        .environment("mpe", env_config={"scenario": "simple_spread_v3", "N": 3, "agent_id_in_obs": True})
+        .env_runners(num_env_runners=0, num_envs_per_env_runner=16)
+        .training(env_steps_per_iteration=800, updates_per_iteration=32, train_batch_size_per_learner=256,
+                  learning_starts=400, replay_buffer_capacity=100_000, lr=1e-3)
+        .rl_module(model_config={"actor_hidden": [64, 64], "critic_hidden": [64, 64]})
+        .evaluation(evaluation_config={"explore": False}, evaluation_duration=64,
+                    evaluation_duration_unit="episodes")
+        .debugging(seed=0)
+    )
+    algo = config.build_algo()
+    try:
+        before = algo.evaluate()["env_runners"]["team_episode_return_mean"]
+        for _ in range(25):
+            algo.train()
+        after = algo.evaluate()["env_runners"]["team_episode_return_mean"]
+    finally:
+        algo.stop()
+    random_return = random_policy_team_return()
+    assert -225 < random_return < -207  # ~-216 over 1000 episodes (rllib_mappg.envs.mpe)
+    assert after > random_return + 20, (before, after, random_return)
+    assert after > before + 20, (before, after)
