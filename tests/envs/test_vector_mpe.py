@@ -261,3 +261,29 @@ def test_runner_samples_the_same_episodes_with_either_backend(runner):
         assert_same_episodes(a, b)
     assert sum(e.is_done for call in episodes["numpy"] for e in call) >= 12
     assert returns["numpy"] == pytest.approx(returns["mpe2"])
+
+
+def test_training_iterations_are_the_same_with_either_backend():
+    """Two MAPPG iterations (one with an aux phase), remote runner: same team returns,
+    episode counts and learned weights with the numpy backend as with mpe2."""
+    from tests.test_mappg import params, tiny
+
+    out = {}
+    for backend in ("mpe2", "numpy"):
+        config = tiny(env_config={"scenario": SPREAD, "N": 3, "backend": backend}).env_runners(
+            num_env_runners=1, num_envs_per_env_runner=4)
+        algo = config.build_algo()
+        try:
+            results = [algo.train() for _ in range(2)]
+            out[backend] = (
+                [r["env_runners"]["team_episode_return_mean"] for r in results],
+                [r["env_runners"]["num_episodes_lifetime"] for r in results],
+                [r["mappg"]["aux_phase_ran"] for r in results],
+                params(algo, "shared_policy"),
+            )
+        finally:
+            algo.stop()
+    (ret_a, eps_a, aux_a, w_a), (ret_b, eps_b, aux_b, w_b) = out["mpe2"], out["numpy"]
+    assert ret_a == ret_b and eps_a == eps_b and aux_a == aux_b == [False, True]
+    for k in w_a:
+        np.testing.assert_array_equal(w_a[k], w_b[k], err_msg=k)
