@@ -3,6 +3,8 @@ fixed agent order."""
 
 from __future__ import annotations
 
+import logging
+
 from typing import Any, List, Optional, Tuple
 
 from ray.rllib.callbacks.utils import make_callback
@@ -15,6 +17,8 @@ from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.env_runners.seeding import make_seeder
 from rllib_mappg.envs.base import EnvOutputError
 from rllib_mappg.envs.vector_mpe_env import make_vector_env
+
+logger = logging.getLogger(__name__)
 
 
 def env_output_error_in(error: BaseException) -> Optional[EnvOutputError]:
@@ -36,8 +40,10 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
     (see ``rllib_mappg.env_runners.seeding``). Only the seed handed to the initial
     reset changes here; sampling is RLlib's own, except that its env-to-module
     pipeline batches each env's agents in ``agent_order`` rather than in the
-    per-process set order (see ``rllib_mappg.connectors.agent_order``).
-    ``MAPPGConfig`` uses this class for ``use_lean_env_runner=False``.
+    per-process set order (see ``rllib_mappg.connectors.agent_order``), and that
+    ``make_env`` builds the numpy MPE's batched vector env for ``env="mpe"``
+    (``rllib_mappg.envs.vector_mpe_env``). ``MAPPGConfig`` uses this class for
+    ``use_lean_env_runner=False``.
     """
 
     @override(MultiAgentEnvRunner)
@@ -65,8 +71,18 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
         vector_env = make_vector_env(self.config.env, env_ctx, self.config.num_envs_per_env_runner)
         if vector_env is None:
             return super().make_env()
+        mode = self.config.gym_env_vectorize_mode
+        if str(getattr(mode, "value", mode)).lower() != "sync":
+            raise ValueError(
+                "For `MultiAgentEnv` only synchronous environment vectorization is implemented "
+                f"(the numpy MPE steps all sub-envs in one call); got gym_env_vectorize_mode={mode!r}. "
+                "Use gym_env_vectorize_mode='sync'."
+            )
         if self.env is not None:
-            self.env.close()
+            try:
+                self.env.close()
+            except Exception as e:  # as RLlib's make_env: a failing close must not stop a rebuild
+                logger.warning("Closing the previous vector env failed: %s", e)
         self.env = vector_env
         self.num_envs = vector_env.num_envs
         if not self.config.disable_env_checking:

@@ -290,6 +290,12 @@ class GlobalStateMultiAgentEnv(MultiAgentEnv):
 
         self._episode_over = True  # step() before reset() is an error
 
+    @property
+    def episode_over(self) -> bool:
+        """True before the first reset, after the last step of an episode, and after
+        rejected env data (step() then raises until the next reset)."""
+        return self._episode_over
+
     # ------------------------------------------------------------------ hooks
     def _team_reward(self, rewards: Mapping[str, float]) -> float:
         """Combine the wrapped env's per-agent rewards of one step into the team reward."""

@@ -434,11 +434,12 @@ class MPEEnv(GlobalStateMultiAgentEnv):
         self.backend = cfg["backend"]
         if self.backend == "numpy":
             world = vector_world if vector_world is not None else make_vector_mpe_world(cfg, 1)
-            held = (world.scenario, world.n_agents, world.variant, world.max_cycles)
-            if held != (scenario, n, variant, max_cycles):
+            held = (world.scenario, world.n_agents, world.variant, world.max_cycles, world.local_ratio)
+            asked = (scenario, n, variant, max_cycles, raw_local_ratio(scenario, variant, local_ratio))
+            if held != asked:
                 raise ValueError(
-                    f"vector_world holds (scenario, N, variant, max_cycles) = {held}; env_config asks "
-                    f"for {(scenario, n, variant, max_cycles)}: build the world from the same env_config "
+                    f"vector_world holds (scenario, N, variant, max_cycles, local_ratio) = {held}; "
+                    f"env_config asks for {asked}: build the world from the same env_config "
                     "(rllib_mappg.envs.mpe.make_vector_mpe_world)."
                 )
             par_env: Any = VectorMPEParallel(world, index)

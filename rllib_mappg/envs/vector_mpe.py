@@ -134,6 +134,7 @@ class VectorMPEWorld:
         self._colliders = colliders
         self._dist_min = self.size[:, None] + self.size[None, :]
         self.action_spaces = {a: gym.spaces.Discrete(self._n_actions(i)) for i, a in enumerate(self.agents)}
+        self._n_actions_row = np.array([self._n_actions(i) for i in range(na)])
         self.obs_dims = [self._obs_dim(i) for i in range(na)]
         self.observation_spaces = {
             a: gym.spaces.Box(-np.float32(np.inf), np.float32(np.inf), (d,), np.float32)
@@ -200,12 +201,16 @@ class VectorMPEWorld:
 
     # ------------------------------------------------------------------ step
     def step(self, indices: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """Advance the sub-envs ``indices`` by one step with ``actions`` [len(indices), n_agents].
+        """Advance the sub-envs ``indices`` (distinct) by one step with ``actions``
+        [len(indices), n_agents] (action indices, as mpe2's Discrete spaces).
 
         Returns the per-agent rewards as mpe2 gives them, [len(indices), n_agents].
         """
         idx = np.asarray(indices, dtype=np.int64)
         acts = np.asarray(actions, dtype=np.int64).reshape(len(idx), self.n_agents)
+        if len(acts) and ((acts < 0).any() or (acts >= self._n_actions_row).any()):
+            raise ValueError(f"Actions outside the agents' Discrete spaces {self._n_actions_row.tolist()}: "
+                             f"{acts.tolist()}.")
         na = self.n_agents
         pos = self.pos[idx]
         vel = self.vel[idx]
@@ -420,6 +425,10 @@ class VectorMPEParallel:
     def stage(self, rows: Sequence[np.ndarray], state: np.ndarray, rewards: np.ndarray) -> None:
         """Hand this view the outcome of a batched world step (the next ``step`` returns it)."""
         self._staged = (rows, state, rewards)
+
+    def clear_staged(self) -> None:
+        """Drop a staged result that no ``step`` consumed."""
+        self._staged = None
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:

@@ -24,12 +24,23 @@ __all__ = ["VectorMPEEnv", "make_vector_env"]
 class VectorMPEEnv(SyncVectorMultiAgentEnv):
     """``num_envs`` MPE sub-envs stepped with one array operation per physics step.
 
-    A ``SyncVectorMultiAgentEnv`` (same reset/step/auto-reset contract, so RLlib's
-    stock ``MultiAgentEnvRunner`` uses it unchanged) whose ``envs`` are ``MPEEnv``
-    instances with ``backend="numpy"``, all views of one world. :meth:`step` and
-    :meth:`step_envs` first advance every stepping sub-env of the world together,
-    then let each ``MPEEnv`` build its own outputs (observation dicts, team reward,
-    episode flags and all of the adapter's checks) from the staged result.
+    A ``SyncVectorMultiAgentEnv`` (same reset/step/auto-reset contract, so the
+    sampling loop of RLlib's ``MultiAgentEnvRunner`` works with it unchanged) whose
+    ``envs`` are ``MPEEnv`` instances with ``backend="numpy"``, all views of one
+    world. :meth:`step` and :meth:`step_envs` first advance every stepping sub-env
+    of the world together, then let each ``MPEEnv`` build its own outputs
+    (observation dicts, team reward, episode flags and all of the adapter's checks)
+    from the staged result.
+
+    The package's runners (``SeededMultiAgentEnvRunner`` and the lean runner) build
+    it; RLlib's own ``MultiAgentEnvRunner`` (or any runner that does not override
+    ``make_env`` this way) makes one single-env world per sub-env instead: the same
+    episodes, without the batching.
+
+    Use one driving style per instance: :meth:`reset`/:meth:`step` (the vector-env
+    contract with next-step auto-reset) or :meth:`step_envs` (explicit reset
+    requests, as the lean runner drives it); ``step_envs`` does not update the
+    auto-reset flags that ``step`` keeps.
 
     Args:
         env_config: an "mpe" env_config; ``backend`` must be "numpy" (or unset:
@@ -48,8 +59,11 @@ class VectorMPEEnv(SyncVectorMultiAgentEnv):
         self._views = [env.par_env for env in self.envs]
 
     def _stage(self, requests: Sequence[Optional[Dict[str, Any]]]) -> None:
-        """One world step for every sub-env with an action dict (None: not stepped)."""
-        idx = [i for i, r in enumerate(requests) if r is not None and self._views[i].agents]
+        """One world step for every sub-env with an action dict (None: not stepped).
+
+        Sub-envs whose episode is over are left alone: their own step() raises."""
+        envs = self.envs
+        idx = [i for i, r in enumerate(requests) if r is not None and not envs[i].episode_over]
         if not idx:
             return
         views = self._views
@@ -60,10 +74,19 @@ class VectorMPEEnv(SyncVectorMultiAgentEnv):
         for k, i in enumerate(idx):
             views[i].stage([o[k] for o in obs], state[k], rewards[k])
 
+    def _unstage(self) -> None:
+        # After a sub-env's step raised, the later ones must not keep a staged
+        # result that a later step would return in place of their own.
+        for view in self._views:
+            view.clear_staged()
+
     def step(self, actions: List[Dict[str, Any]]):
         """``SyncVectorMultiAgentEnv.step`` (next-step auto-reset), physics batched."""
         self._stage([None if self._autoreset_envs[i] else a for i, a in enumerate(actions)])
-        return super().step(actions)
+        try:
+            return super().step(actions)
+        finally:
+            self._unstage()
 
     def step_envs(self, requests: Sequence[Optional[Dict[str, Any]]]) -> List[tuple]:
         """Reset (request None) or step (request: the action dict) every sub-env.
@@ -78,18 +101,31 @@ class VectorMPEEnv(SyncVectorMultiAgentEnv):
             raise ValueError(f"step_envs needs one request per sub-env ({self.num_envs}), got {len(requests)}.")
         self._stage(requests)
         envs = self.envs
-        return [envs[i].reset() if r is None else envs[i].step(r) for i, r in enumerate(requests)]
+        try:
+            return [envs[i].reset() if r is None else envs[i].step(r) for i, r in enumerate(requests)]
+        finally:
+            self._unstage()
 
 
 def make_vector_env(env: Any, env_config: Mapping[str, Any] | None, num_envs: int) -> Optional[VectorMPEEnv]:
     """The package's batched vector env for a runner's ``config.env``, or None.
 
-    ``env`` is what ``AlgorithmConfig.environment(env=...)`` holds: the registered
-    name "mpe" or the ``MPEEnv`` class select :class:`VectorMPEEnv` when
-    ``env_config["backend"] == "numpy"``; everything else returns None (the runner
-    then builds RLlib's own vector env).
+    ``env`` is what ``AlgorithmConfig.environment(env=...)`` holds: the name "mpe"
+    (registered by this package, not re-registered by the user) or the ``MPEEnv``
+    class select :class:`VectorMPEEnv` when ``env_config["backend"]`` is "numpy"
+    (the default); everything else returns None (the runner then builds RLlib's own
+    vector env).
     """
-    if not (env == "mpe" or env is MPEEnv):
+    if env == "mpe":
+        from ray.tune.registry import ENV_CREATOR, _global_registry
+
+        from rllib_mappg.envs import _create_mpe
+
+        # A user's own registration under "mpe" (e.g. a wrapper around MPEEnv) wins,
+        # as it does in RLlib's make_env.
+        if _global_registry.contains(ENV_CREATOR, "mpe") and _global_registry.get(ENV_CREATOR, "mpe") is not _create_mpe:
+            return None
+    elif env is not MPEEnv:
         return None
     if dict(env_config or {}).get("backend", "numpy") != "numpy":
         return None

@@ -287,3 +287,39 @@ def test_training_iterations_are_the_same_with_either_backend():
     assert ret_a == ret_b and eps_a == eps_b and aux_a == aux_b == [False, True]
     for k in w_a:
         np.testing.assert_array_equal(w_a[k], w_b[k], err_msg=k)
+
+
+def test_a_failing_sub_env_step_leaves_no_staged_result_behind():
+    vec = VectorMPEEnv({"scenario": SPREAD, "N": 3, "backend": "numpy"}, 3)
+    vec.reset(seed=[1, 2, 3])
+    acts = {a: 2 for a in vec.envs[0].possible_agents}
+    # Sub-env 1's episode is over (as after rejected env data): its step raises...
+    vec.envs[1]._episode_over = True
+    with pytest.raises(RuntimeError, match="call reset"):
+        vec.step_envs([acts, acts, acts])
+    # ...the world did not step it, and sub-env 2 (stepped in the batch, never
+    # consumed) steps afresh with the actions it is given now.
+    assert vec.world.t.tolist() == [1, 0, 1]
+    ref = MPEEnv({"scenario": SPREAD, "N": 3, "backend": "mpe2"})
+    ref.reset(seed=3)
+    ref.step(acts)
+    other = {a: 4 for a in acts}
+    assert_same_step(ref.step(other), vec.envs[2].step(other), "after the failed call")
+    with pytest.raises(ValueError, match="outside the agents' Discrete spaces"):
+        vec.world.step(np.array([0]), np.array([[0, 0, 7]]))
+
+
+def test_a_users_own_mpe_registration_is_used_by_the_runners():
+    from ray.tune.registry import register_env
+
+    from rllib_mappg.envs import register_envs
+
+    class Tagged(MPEEnv):
+        pass
+
+    register_env("mpe", lambda cfg: Tagged(cfg))
+    try:
+        assert make_vector_env("mpe", {}, 2) is None  # RLlib's make_env then builds Tagged envs
+    finally:
+        register_envs()
+    assert make_vector_env("mpe", {}, 2) is not None
