@@ -154,6 +154,8 @@ class VectorMPEWorld:
         # Discrete move index -> force direction (times the sensitivity).
         self._move_table = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]]) * _SENSITIVITY
         self._eye_c = np.eye(self.dim_c)
+        # Every agent's other agents, in index order (Spread's observation layout).
+        self._others = np.array([[j for j in range(na) if j != i] for i in range(na)], np.int64).reshape(na, na - 1)
 
     # ---------------------------------------------------------------- layout
     def _n_actions(self, i: int) -> int:
@@ -220,12 +222,12 @@ class VectorMPEWorld:
         moves = np.where(self.movable, acts % _N_MOVES, 0)
         says = np.where(self.movable, acts // _N_MOVES, acts)
         # Force of each agent's action (mpe2: u = action force + noise 0.0).
-        force = self._move_table[moves]
-        force[:, ~self.movable] = 0.0
+        force = self._move_table[moves]  # move 0 (no-op) for agents that cannot move
         # Soft contacts, added per agent in the order of the other entity.
         cols = self._colliders
         if len(cols) > 1:
             p = pos[:, cols]
+            movable_j = self.movable[cols]
             for k_pos, k in enumerate(cols):
                 delta = p - p[:, k_pos:k_pos + 1]  # p_j - p_k for every j
                 dist = np.sqrt(delta[..., 0] * delta[..., 0] + delta[..., 1] * delta[..., 1])
@@ -234,7 +236,6 @@ class VectorMPEWorld:
                     pen = np.logaddexp(0, -(dist - dist_min) / _CONTACT_MARGIN) * _CONTACT_MARGIN
                     f = _CONTACT_FORCE * delta / dist[..., None] * pen[..., None]
                 f[:, k_pos] = 0.0  # no contact with itself
-                movable_j = self.movable[cols]
                 force[:, cols[movable_j]] = force[:, cols[movable_j]] + f[:, movable_j]
         # Integration of the movable agents (landmarks never move).
         mv = self.movable
@@ -311,7 +312,7 @@ class VectorMPEWorld:
             agents = pos[:, :na]
             rel_lm = pos[:, None, na:, :] - agents[:, :, None, :]  # [B, i, l, 2]
             rel_ag = agents[:, None, :, :] - agents[:, :, None, :]  # [B, i, j, 2]
-            others = np.array([[j for j in range(na) if j != i] for i in range(na)], np.int64)
+            others = self._others
             rel_other = np.take_along_axis(rel_ag, others[None, :, :, None], axis=2)
             comm_other = comm[:, others]  # [B, i, na-1, dim_c]
             full = np.concatenate(
