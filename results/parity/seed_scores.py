@@ -1,9 +1,13 @@
-"""Per-seed scores (mean of each seed's last 10 training iterations) of Spread-3 studies,
-and Welch's test between two of them.
+"""Per-seed scores (mean of each seed's last 10 training iterations) of `rllib reproduce`
+studies, the 9-iteration means around given env steps, and Welch's test between two.
 
 Usage (repository root):
     python results/parity/seed_scores.py results/parity/study_sepadam:MAPPG results/parity/study_rcritic:MAPPO
-Each argument is <study root>:<algorithm>; finished trials only.
+    python results/parity/seed_scores.py --at 100000 250000 500000 \
+        results/maddpg/walker_parity:MADDPG:walker2d_2x3 results/parity/study:MAPPO:walker2d_2x3
+Each argument is <study root>:<algorithm>[:<task>] (task default spread_3); finished
+trials only. With --at, each study's scores are its means around the last of those
+points (for runs longer than the comparison).
 """
 
 import statistics
@@ -16,15 +20,33 @@ from rllib_mappg.experiments.report import collect
 from rllib_mappg.experiments.stats import last_k_mean
 
 
-def scores(spec: str):
-    root, algo = spec.rsplit(":", 1)
+def around(history, p, k=4):
+    steps, rets = history
+    i = min(range(len(steps)), key=lambda j: abs(steps[j] - p))
+    return statistics.mean(rets[max(0, i - k):i + k + 1])
+
+
+def scores(spec: str, at=None):
+    root, algo, *task = spec.split(":")
+    task = task[0] if task else "spread_3"
     tasks = collect(Path(root), metric="train", finished_only=True)
-    histories = next(iter(tasks.values()))["spread_3"][algo]
+    histories = next(iter(tasks.values()))[task][algo]
+    if at:
+        for p in at:
+            vals = [around(h, p) for h in histories.values()]
+            print(f"{spec} around {p}: {statistics.mean(vals):.1f} ({', '.join(f'{v:.1f}' for v in vals)})")
+        return {seed: around(h, at[-1]) for seed, h in sorted(histories.items())}
     return {seed: last_k_mean(h[1]) for seed, h in sorted(histories.items())}
 
 
 def main(argv):
-    groups = [(spec, scores(spec)) for spec in argv]
+    at = None
+    if argv and argv[0] == "--at":
+        argv = argv[1:]
+        at = []
+        while argv and argv[0].isdigit():
+            at.append(int(argv.pop(0)))
+    groups = [(spec, scores(spec, at)) for spec in argv]
     for spec, s in groups:
         vals = list(s.values())
         sd = statistics.stdev(vals) if len(vals) > 1 else float("nan")
