@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import logging
 import time
+
+import ray
 from typing import Any, Dict, Optional, Type
 
 from ray.rllib.algorithms.algorithm import Algorithm
@@ -320,11 +322,6 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
             bad(f"beta_clone must be >= 0, got {self.beta_clone}.")
         if self.aux_minibatch_size is not None and int(self.aux_minibatch_size) < 1:
             bad(f"aux_minibatch_size must be >= 1 or None, got {self.aux_minibatch_size}.")
-        if self.num_learners > 1:
-            bad(
-                "num_learners > 1 is not supported yet (the aux phase steps each "
-                "learner's optimizers without a cross-learner all-reduce); use 0 or 1."
-            )
 
 
 class MAPPOConfig(MAPPGConfig):
@@ -333,6 +330,23 @@ class MAPPOConfig(MAPPGConfig):
     def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
         super().__init__(algo_class=algo_class or MAPPO)
         self.use_aux_phase = False
+
+
+def merge_aux_phase_results(per_learner: list) -> Dict[str, Dict[str, float]]:
+    """One set of aux-phase figures from every learner's ``run_aux_phase`` result:
+    losses averaged over the learners (the gradients were), sequence counts summed."""
+    merged: Dict[str, Dict[str, float]] = {}
+    for result in per_learner:
+        for module_id, values in result.items():
+            for key, value in values.items():
+                merged.setdefault(module_id, {}).setdefault(key, []).append(value)
+    return {
+        module_id: {
+            key: float(sum(v)) if key == "aux_num_sequences" else float(sum(v) / len(v))
+            for key, v in values.items()
+        }
+        for module_id, values in merged.items()
+    }
 
 
 class MAPPG(LocalEvaluationMixin, Algorithm):
@@ -350,6 +364,28 @@ class MAPPG(LocalEvaluationMixin, Algorithm):
     @override(Algorithm)
     def get_default_config(cls) -> MAPPGConfig:
         return MAPPGConfig()
+
+    @override(Algorithm)
+    def save_to_path(self, path=None, *, state=None, **kwargs) -> str:
+        # RLlib writes a multi-learner group's checkpoint from its first learner's
+        # state, but each learner buffers its own shard of the iterations since the
+        # last aux phase. Hand the first learner all shards for the write, so a
+        # restore (into any number of learners) runs its next aux phase on all data.
+        staged = (state is None and self.config.use_aux_phase
+                  and self.config.num_learners > 1 and self.learner_group is not None)
+        if staged:
+            from rllib_mappg.mappg_learner import merge_aux_buffers
+
+            shards = [r.get() for r in self.learner_group.foreach_learner(
+                lambda learner: learner.aux_buffer_state())]
+            merged = ray.put(merge_aux_buffers(shards))
+            self.learner_group.foreach_learner(
+                lambda learner, m=merged: learner.stage_aux_buffer(ray.get(m)))
+        try:
+            return super().save_to_path(path, state=state, **kwargs)
+        finally:
+            if staged:
+                self.learner_group.foreach_learner(lambda learner: learner.stage_aux_buffer(None))
 
     @override(Algorithm)
     def training_step(self) -> None:
@@ -394,8 +430,7 @@ class MAPPG(LocalEvaluationMixin, Algorithm):
             aux_results = self.learner_group.foreach_learner(
                 lambda learner, beta=md_beta: learner.run_aux_phase(kl_coeff=beta)
             )
-            # One learner (num_learners <= 1, see validate()): log its phase means.
-            phase_means = [r.get() for r in aux_results][0]
+            phase_means = merge_aux_phase_results([r.get() for r in aux_results])
             for module_id, values in phase_means.items():
                 for key, value in values.items():
                     self.metrics.log_value((LEARNER_RESULTS, module_id, key), value, window=1)

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import abc
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
+import numpy as np
 import tree
 
 from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate
@@ -16,6 +17,7 @@ from ray.rllib.utils.annotations import override
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
 from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN
+from rllib_mappg.torch import distributed
 
 #: Columns of each policy-phase train batch kept for the aux phase.
 AUX_COLUMNS = (
@@ -36,6 +38,27 @@ def _to_numpy(x):
     return x.detach().cpu().numpy() if hasattr(x, "detach") else x
 
 
+AuxBufferState = Dict[str, List[Dict[str, Any]]]
+
+
+def merge_aux_buffers(buffers: List[AuxBufferState]) -> AuxBufferState:
+    """One checkpointable aux buffer from several learners' (numpy) buffers.
+
+    Iteration k of the merged buffer holds the rows of every learner's iteration
+    k, so the count of buffered iterations (which sets the aux minibatch count)
+    survives; a restore into N learners gives each a 1/N row share of each.
+    """
+    merged: AuxBufferState = {}
+    for mid in sorted({mid for b in buffers for mid in b}, key=str):
+        per_learner = [b[mid] for b in buffers if mid in b]
+        merged[mid] = [
+            tree.map_structure(lambda *xs: np.concatenate(xs, axis=0),
+                               *[chunks[k] for chunks in per_learner if len(chunks) > k])
+            for k in range(max(len(chunks) for chunks in per_learner))
+        ]
+    return merged
+
+
 class MAPPGLearner(Learner, abc.ABC):
     """Learner with a centralised-critic GAE pipeline and an aux-phase data buffer.
 
@@ -51,6 +74,8 @@ class MAPPGLearner(Learner, abc.ABC):
     def build(self) -> None:
         super().build()
         self._aux_buffer: Dict[str, List[Dict[str, Any]]] = {}
+        # All learners' buffers, merged by the algorithm for a multi-learner checkpoint.
+        self._staged_aux_buffer: Optional[AuxBufferState] = None
         if (
             self._learner_connector is not None
             and self.config.add_default_connectors_to_learner_pipeline
@@ -98,20 +123,37 @@ class MAPPGLearner(Learner, abc.ABC):
     def get_state(self, components=None, *, not_components=None, **kwargs):
         state = super().get_state(components, not_components=not_components, **kwargs)
         if self._check_component(AUX_BUFFER_COMPONENT, components, not_components):
-            state[AUX_BUFFER_COMPONENT] = {
-                mid: [tree.map_structure(_to_numpy, chunk) for chunk in chunks]
-                for mid, chunks in self._aux_buffer.items()
-            }
+            state[AUX_BUFFER_COMPONENT] = (
+                self._staged_aux_buffer if self._staged_aux_buffer is not None
+                else self.aux_buffer_state())
         return state
 
     @override(Learner)
     def set_state(self, state) -> None:
         super().set_state(state)
         if AUX_BUFFER_COMPONENT in state:
+            # Every learner of a group receives the same (merged) buffer and keeps
+            # its own row share of each buffered iteration.
+            n, r = distributed.world_size(), distributed.rank()
             self._aux_buffer = {
-                mid: [tree.map_structure(self._to_tensor, chunk) for chunk in chunks]
+                mid: [tree.map_structure(
+                    lambda x: self._to_tensor(np.array_split(np.asarray(x), n)[r]), chunk)
+                    for chunk in chunks]
                 for mid, chunks in state[AUX_BUFFER_COMPONENT].items()
             }
+
+    def aux_buffer_state(self) -> AuxBufferState:
+        """This learner's aux buffer as numpy arrays (its checkpoint form)."""
+        return {
+            mid: [tree.map_structure(_to_numpy, chunk) for chunk in chunks]
+            for mid, chunks in self._aux_buffer.items()
+        }
+
+    def stage_aux_buffer(self, merged: Optional[AuxBufferState]) -> None:
+        """Makes ``get_state`` return ``merged`` (all learners' buffers) instead of
+        this learner's own until called with None: RLlib writes a multi-learner
+        checkpoint from the first learner's state alone."""
+        self._staged_aux_buffer = merged
 
     @abc.abstractmethod
     def _to_tensor(self, array):

@@ -22,6 +22,7 @@ from ray.rllib.utils.typing import EpisodeType
 
 from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
 from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN
+from rllib_mappg.torch import distributed
 
 
 def _valid_rows(module_batch: Dict[str, Any], episode_lens: List[int], unpad) -> np.ndarray:
@@ -141,6 +142,7 @@ class CentralisedCriticGAE(ConnectorV2):
         env_truncated_ids = set() if self.bootstrap_time_limit else {
             e.id_ for e in episodes if getattr(e, "is_truncated", False)
         }
+        computed = {}
         for module_id, module_batch in batch.items():
             if module_id == CRITIC_MODULE_ID:
                 continue
@@ -181,8 +183,15 @@ class CentralisedCriticGAE(ConnectorV2):
             )
             advantages = targets - values
             valid = _valid_rows(module_batch, episode_lens, unpad)
-            adv_valid = advantages[valid]
-            advantages = (advantages - adv_valid.mean()) / max(1e-4, adv_valid.std())
+            computed[module_id] = (advantages, targets, advantages[valid], episode_lens)
+            module_batch[Columns.VF_PREDS] = vf_norm
+
+        moments = self._advantage_moments(rl_module, computed)
+        for module_id, (advantages, targets, adv_valid, episode_lens) in computed.items():
+            module_batch = batch[module_id]
+            module = rl_module[module_id].unwrapped()
+            mean, std = moments[module_id] if moments else (adv_valid.mean(), adv_valid.std())
+            advantages = (advantages - mean) / max(1e-4, std)
             if module.is_stateful():
                 max_seq_len = module.model_config["max_seq_len"]
                 advantages, targets = (
@@ -190,11 +199,32 @@ class CentralisedCriticGAE(ConnectorV2):
                         x, episode_lens=episode_lens, max_seq_len=max_seq_len), axis=0)
                     for x in (advantages, targets)
                 )
-            device = state.device
+            device = module_batch[Columns.VF_PREDS].device
             module_batch[Postprocessing.ADVANTAGES] = torch.as_tensor(
                 advantages, dtype=torch.float32, device=device)
             module_batch[Postprocessing.VALUE_TARGETS] = torch.as_tensor(
                 targets, dtype=torch.float32, device=device)
-            module_batch[Columns.VF_PREDS] = vf_norm
         self._critic_h, self._next_critic_h = self._next_critic_h, {}
         return batch
+
+    @staticmethod
+    def _advantage_moments(rl_module, computed) -> Optional[Dict[Any, Tuple[float, float]]]:
+        """Per module mean and std of the valid advantages over all learners' shards
+        (one all-reduce), so several learners standardise as one learner would;
+        None with a single learner (numpy's own mean/std there)."""
+        if distributed.world_size() == 1:
+            return None
+        # Every learner lists the same modules, with zeros where it has no rows.
+        ids = sorted((mid for mid in rl_module.keys() if mid != CRITIC_MODULE_ID), key=str)
+        local = np.zeros((len(ids), 3), dtype=np.float64)
+        for i, mid in enumerate(ids):
+            if mid in computed:
+                adv = computed[mid][2].astype(np.float64)
+                local[i] = (adv.size, adv.sum(), (adv**2).sum())
+        total = distributed.all_reduce_sum(torch.from_numpy(local)).numpy()
+        moments = {}
+        for i, mid in enumerate(ids):
+            n, s, ss = total[i]
+            mean = s / max(n, 1.0)
+            moments[mid] = (mean, float(np.sqrt(max(ss / max(n, 1.0) - mean**2, 0.0))))
+        return moments

@@ -52,9 +52,15 @@ class ValueNorm(nn.Module):
         x = x.detach().reshape(-1).to(self.running_mean.dtype)
         if x.numel() == 0:
             return
+        self.update_moments(x.mean(), (x**2).mean())
+
+    @torch.no_grad()
+    def update_moments(self, mean: torch.Tensor, mean_sq: torch.Tensor) -> None:
+        """One EMA step from a batch's mean and mean of squares (e.g. pooled
+        over several learners' shards)."""
         w = self.beta
-        self.running_mean.mul_(w).add_(x.mean() * (1.0 - w))
-        self.running_mean_sq.mul_(w).add_((x**2).mean() * (1.0 - w))
+        self.running_mean.mul_(w).add_(mean.to(self.running_mean.dtype) * (1.0 - w))
+        self.running_mean_sq.mul_(w).add_(mean_sq.to(self.running_mean.dtype) * (1.0 - w))
         self.debiasing_term.mul_(w).add_(1.0 - w)
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:

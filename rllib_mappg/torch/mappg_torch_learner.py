@@ -20,6 +20,7 @@ from ray.rllib.utils.typing import ModuleID
 
 from rllib_mappg.mappg import CRITIC_MODULE_ID
 from rllib_mappg.mappg_learner import MAPPGLearner
+from rllib_mappg.torch import distributed
 from rllib_mappg.torch.centralised_critic_torch_rl_module import ValueNorm
 from rllib_mappg.torch.mappg_torch_rl_module import AUX_VALUES
 
@@ -73,6 +74,10 @@ def aux_policy_loss(
     return value_loss + kl_coeff * kl, value_loss, kl
 
 
+_NONFINITE_ADVICE = (
+    "Checkpoints already written are intact. Lower lr (or aux_lr), check the env's "
+    "rewards and observations for NaN/inf, or keep grad_clip set.")
+
 #: Learner state key of the aux phase's own Adam states (``aux_optimizer="separate"``).
 AUX_OPTIMIZER_COMPONENT = "mappg_aux_optimizers"
 
@@ -98,6 +103,58 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
         super().build()
         # The aux phase's own Adam per actor (aux_optimizer="separate"), made on first use.
         self._aux_optimizers: Dict[str, torch.optim.Optimizer] = {}
+        self._nonfinite_loss: Optional[str] = None
+        if distributed.world_size() > 1:
+            # DDP's constructor would have broadcast learner 0's weights; without it
+            # (see _make_modules_ddp_if_necessary) learners built without a seed
+            # start from different initial weights.
+            distributed.check_same_layout(list(self._params.values()), "parameters")
+            distributed.broadcast_from_first(
+                t for mid in sorted(self.module.keys(), key=str)
+                for t in self.module[mid].state_dict().values())
+
+    @override(TorchLearner)
+    def _make_modules_ddp_if_necessary(self) -> None:
+        # No DDP wrappers: DDP all-reduces only gradients that flow from its own
+        # forward(), but MAPPG evaluates the critic inside compute_losses() and the
+        # actors' state branch and aux head in the aux phase, outside any
+        # forward_train() call: under DDP those gradients would stay per-learner
+        # and the learners' weights would drift apart silently. compute_gradients()
+        # averages every gradient explicitly instead (one flat all-reduce per step).
+        return
+
+    @override(TorchLearner)
+    def _uncompiled_update(self, batch: Dict, **kwargs):
+        # TorchLearner's version, less its DDP `no_sync()` contexts around the
+        # optimizer step, which assume DDP-wrapped modules when num_learners > 1
+        # (there are none: see _make_modules_ddp_if_necessary).
+        self._compute_off_policyness(batch)
+        fwd_out = self.module.forward_train(batch)
+        loss_per_module = self.compute_losses(fwd_out=fwd_out, batch=batch)
+        gradients = self.compute_gradients(loss_per_module)
+        self.apply_gradients(self.postprocess_gradients(gradients))
+        return fwd_out, loss_per_module, {}
+
+    @override(TorchLearner)
+    def compute_gradients(self, loss_per_module, **kwargs):
+        grads = super().compute_gradients(loss_per_module, **kwargs)
+        if distributed.world_size() > 1:
+            # Also where this learner had no loss (super() returned early): the
+            # all-reduce is a collective every learner must join.
+            self._sync_gradients(list(self._params.values()))
+            grads = {ref: p.grad for ref, p in self._params.items()}
+        return grads
+
+    def _sync_gradients(self, params) -> None:
+        """Averages ``params``' gradients over the learners; raises on all of them
+        at once if any learner's loss was not finite (raising on one alone would
+        leave the others waiting in the next collective)."""
+        finite = distributed.average_gradients(params)
+        pending, self._nonfinite_loss = self._nonfinite_loss, None
+        if pending is not None or not finite:
+            raise FloatingPointError(pending or (
+                "MAPPG: another learner's loss was not finite (its error names the "
+                "module); nothing was applied from this minibatch. " + _NONFINITE_ADVICE))
 
     @override(TorchLearner)
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
@@ -129,15 +186,26 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
                 params, eps=float(self.config.adam_eps))
         return self._aux_optimizers[module_id]
 
-    def _aux_actor_step(self, losses: Dict[str, torch.Tensor]) -> None:
-        """One aux-phase gradient step of the actors in ``losses``."""
+    def _aux_actor_step(self, losses: Dict[str, torch.Tensor], module_ids) -> None:
+        """One aux-phase gradient step of the actors in ``losses``.
+
+        ``module_ids``: the actors this phase trains. With several learners all of
+        them step on every learner (a learner without rows of a module in this
+        minibatch contributes zeros), so the learners stay identical.
+        """
         if self.config.aux_optimizer == "shared":
             self._gradient_step(losses)
             return
-        optims = {mid: self._aux_optimizer(mid) for mid in losses}
+        synced = distributed.world_size() > 1
+        optims = {mid: self._aux_optimizer(mid) for mid in (module_ids if synced else losses)}
         for optim in optims.values():
             optim.zero_grad(set_to_none=True)
-        sum(losses.values()).backward()
+        if losses:
+            sum(losses.values()).backward()
+        if synced:
+            self._sync_gradients([
+                p for optim in optims.values()
+                for group in optim.param_groups for p in group["params"]])
         for mid, optim in optims.items():
             params = [p for group in optim.param_groups for p in group["params"]]
             if self.config.grad_clip is not None:
@@ -182,12 +250,15 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
 
     def _check_finite(self, value: torch.Tensor, what: str, module_id: ModuleID) -> None:
         if not torch.isfinite(value):
-            raise FloatingPointError(
+            message = (
                 f"MAPPG: the {what} of module {module_id!r} is {value.item()}. Nothing "
-                "was applied from this minibatch; checkpoints already written are "
-                "intact. Lower lr (or aux_lr), check the env's rewards and "
-                "observations for NaN/inf, or keep grad_clip set."
-            )
+                f"was applied from this minibatch. {_NONFINITE_ADVICE}")
+            if distributed.world_size() > 1:
+                # Raised by _sync_gradients() after this step's all-reduce, when
+                # every learner knows.
+                self._nonfinite_loss = self._nonfinite_loss or message
+                return
+            raise FloatingPointError(message)
 
     @override(TorchLearner)
     def compute_losses(self, *, fwd_out: Dict[str, Any], batch: Dict[str, Any]) -> Dict[str, Any]:
@@ -196,10 +267,21 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
         actor_ids = [mid for mid in fwd_out if mid != CRITIC_MODULE_ID]
         # MAPPO updates ValueNorm with every minibatch's targets, then trains on
         # the targets normalised by the updated statistics.
-        critic.value_norm.update(torch.cat([
+        targets = torch.cat([
             batch[mid][Postprocessing.VALUE_TARGETS][batch[mid][Columns.LOSS_MASK]]
             for mid in actor_ids
-        ]))
+        ])
+        if distributed.world_size() > 1:
+            # Pooled over all learners' minibatches, so every learner keeps the
+            # same statistics (the ones a single learner would compute).
+            t = targets.detach().double()
+            moments = distributed.all_reduce_sum(
+                torch.stack([t.sum(), (t**2).sum(), torch.tensor(float(t.numel()),
+                                                                  dtype=t.dtype, device=t.device)]))
+            if moments[2] > 0:
+                critic.value_norm.update_moments(moments[0] / moments[2], moments[1] / moments[2])
+        else:
+            critic.value_norm.update(targets)
         losses: Dict[str, torch.Tensor] = {}
         vf_sum = torch.zeros(())
         vf_count = torch.zeros(())
@@ -292,8 +374,10 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
             num = max(1, num_chunks)
         else:
             # Real steps (padding and bootstrap rows excluded).
-            steps = max(int(d[Columns.LOSS_MASK].sum()) for d in data.values())
+            steps = max((int(d[Columns.LOSS_MASK].sum()) for d in data.values()), default=0)
             num = max(1, math.ceil(steps / size))
+        # Every learner runs as many minibatches as the one with the most data.
+        num = distributed.all_reduce_max_int(num)
         return {mid: torch.randperm(n).tensor_split(num) for mid, n in rows.items()}, num
 
     def run_aux_phase(self, *, kl_coeff: float) -> Dict[str, Dict[str, float]]:
@@ -305,8 +389,18 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
             if mid in self.module
         }
         self.clear_aux_buffer()
-        if not data:
+        synced = distributed.world_size() > 1
+        if synced:
+            # One phase on all learners or on none; all of them step every actor.
+            num_chunks = distributed.all_reduce_max_int(num_chunks)
+            if num_chunks == 0:
+                return {}
+            module_ids = sorted((mid for mid in self.module.keys() if mid != CRITIC_MODULE_ID),
+                                key=str)
+        elif not data:
             return {}
+        else:
+            module_ids = list(data)
         critic = self.module[CRITIC_MODULE_ID].unwrapped()
         actors = {mid: self.module[mid].unwrapped() for mid in data}
         # pi_theta_k: the policy at the start of the phase, fixed for all m steps.
@@ -346,8 +440,8 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
                         record(mid, "aux_value_loss", v_loss)
                         record(mid, "aux_kl", kl)
                         record(mid, "aux_loss", loss)
-                    if losses:
-                        self._aux_actor_step(losses)
+                    if losses or synced:
+                        self._aux_actor_step(losses, module_ids)
 
         for _ in range(int(cfg.aux_critic_epochs)):
             splits, num = self._minibatch_splits(data, num_chunks)
@@ -368,7 +462,8 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
                 critic_loss = err_sum / count.clamp(min=1.0)
                 self._check_finite(critic_loss, "aux-phase critic loss", CRITIC_MODULE_ID)
                 self._gradient_step({CRITIC_MODULE_ID: cfg.vf_loss_coeff * critic_loss})
-                record(CRITIC_MODULE_ID, "aux_critic_loss", critic_loss)
+                if count > 0:
+                    record(CRITIC_MODULE_ID, "aux_critic_loss", critic_loss)
 
         results: Dict[str, Dict[str, float]] = {}
         for (mid, key), total in sums.items():

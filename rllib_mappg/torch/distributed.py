@@ -1,0 +1,112 @@
+"""Collectives among the learners of one LearnerGroup (``num_learners >= 2``).
+
+RLlib starts a torch process group (gloo on CPU, nccl on GPUs) for every learner
+group with two or more learners. MAPPG synchronises through it explicitly instead
+of through DDP (see ``MAPPGTorchLearner._make_modules_ddp_if_necessary``). Every
+function here is a no-op outside such a group, so the single-learner path keeps its
+exact numbers; inside one, every learner must call the same functions in the same
+order (each is a collective).
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, List, Sequence
+
+import torch
+import torch.distributed as dist
+
+
+def world_size() -> int:
+    """Number of learners in this process's group; 1 outside one."""
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_world_size()
+    return 1
+
+
+def rank() -> int:
+    """This learner's index in its group; 0 outside one."""
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank()
+    return 0
+
+
+def all_reduce_sum(values: torch.Tensor) -> torch.Tensor:
+    """Element-wise sum of ``values`` over all learners (in place; returned)."""
+    if world_size() > 1:
+        dist.all_reduce(values, op=dist.ReduceOp.SUM)
+    return values
+
+
+def all_reduce_max_int(value: int, device=None) -> int:
+    """The largest ``value`` any learner passed."""
+    if world_size() == 1:
+        return int(value)
+    t = torch.tensor([int(value)], dtype=torch.int64, device=device)
+    dist.all_reduce(t, op=dist.ReduceOp.MAX)
+    return int(t.item())
+
+
+def broadcast_from_first(tensors: Iterable[torch.Tensor]) -> None:
+    """Overwrites every learner's ``tensors`` with learner 0's (in place)."""
+    if world_size() == 1:
+        return
+    with torch.no_grad():
+        for t in tensors:
+            dist.broadcast(t.data, src=0)
+
+
+def check_same_layout(params: Sequence[torch.Tensor], what: str) -> None:
+    """Raises if the learners disagree on the number or sizes of ``params``.
+
+    Gradient averaging flattens the parameters in their registration order, so
+    learners built from different module specs would silently mix gradients of
+    unrelated weights.
+    """
+    if world_size() == 1:
+        return
+    device = params[0].device if params else None
+    local = torch.tensor([len(params), sum(p.numel() for p in params)],
+                         dtype=torch.int64, device=device)
+    lo, hi = local.clone(), local.clone()
+    dist.all_reduce(lo, op=dist.ReduceOp.MIN)
+    dist.all_reduce(hi, op=dist.ReduceOp.MAX)
+    if not torch.equal(lo, hi):
+        raise RuntimeError(
+            f"MAPPG: the learners hold different {what} (parameter count/size "
+            f"{lo.tolist()} .. {hi.tolist()}). Every learner must build the same "
+            "modules: check that the RLModule spec does not depend on the process.")
+
+
+def average_gradients(params: List[torch.Tensor]) -> bool:
+    """Replaces each parameter's ``.grad`` by its mean over all learners.
+
+    Returns whether the averaged gradients are all finite (the same answer on every
+    learner, so all of them can stop at the same step).
+
+    A parameter that received no gradient on a learner counts as a zero gradient
+    there; one that received none on any learner keeps ``grad=None``, so the
+    optimizer skips it as it would in a single learner (Adam would otherwise move
+    it on its momentum). Two collectives: the presence flags, then one flat buffer.
+    """
+    n = world_size()
+    if n == 1 or not params:
+        return True
+    device = params[0].device
+    present = torch.tensor([p.grad is not None for p in params], dtype=torch.int32,
+                           device=device)
+    dist.all_reduce(present, op=dist.ReduceOp.MAX)
+    chosen = [p for p, flag in zip(params, present.tolist()) if flag]
+    if not chosen:
+        return True
+    flat = torch.cat([
+        (p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1)
+        for p in chosen
+    ])
+    dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+    flat /= n
+    offset = 0
+    for p in chosen:
+        size = p.numel()
+        p.grad = flat[offset:offset + size].view_as(p).clone()
+        offset += size
+    return bool(torch.isfinite(flat).all())
