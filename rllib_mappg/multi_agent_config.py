@@ -12,7 +12,7 @@ from typing import Any, Dict, Tuple
 
 import gymnasium as gym
 
-from rllib_mappg.envs import check_action_space
+from rllib_mappg.envs import ENV_CREATORS, check_action_space, register_envs
 
 #: ModuleID of the one actor that all agents use with ``share_policy=True``.
 SHARED_POLICY_ID = "shared_policy"
@@ -39,6 +39,10 @@ def make_env_instance(env: Any, env_config: Dict[str, Any]):
 
     context = EnvContext(dict(env_config or {}), worker_index=0)
     if isinstance(env, str):
+        if env in ENV_CREATORS and not _global_registry.contains(ENV_CREATOR, env):
+            # Registered at import, but Tune's registry forgets that across a
+            # ray.shutdown(); registering here also reaches the remote env runners.
+            register_envs()
         if _global_registry.contains(ENV_CREATOR, env):
             return _global_registry.get(ENV_CREATOR, env)(context)
         raise ValueError(
