@@ -17,6 +17,7 @@ import time
 from typing import Any, Dict, List, Optional, Type
 
 import gymnasium as gym
+import numpy as np
 from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
@@ -84,7 +85,9 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
     paper does on MPE; False: one actor per agent), ``model_config`` keys
     ``actor_hidden`` ([400, 400]), ``critic_hidden`` ([128, 128]), ``activation``
     ("relu"); use_lean_env_runner (True) and torch_threads_per_learner (1) as
-    ``MAPPGConfig``. One learner (``num_learners`` 0 or 1).
+    ``MAPPGConfig``. With ``num_learners`` >= 2 every learner draws its own
+    ``train_batch_size_per_learner`` rows per update and the gradients are averaged
+    (an update then sees num_learners x that many transitions).
     """
 
     def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
@@ -193,8 +196,6 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         for key in ("standardise_rewards", "store_buffer_in_checkpoints", "share_policy"):
             if not isinstance(getattr(self, key), bool):
                 bad(f"{key} must be a bool, got {getattr(self, key)!r}.")
-        if self.num_learners > 1:
-            bad("num_learners > 1 is not supported yet; use 0 or 1.")
 
     @override(AlgorithmConfig)
     def get_default_rl_module_spec(self) -> RLModuleSpec:
@@ -306,7 +307,10 @@ class MADDPG(LocalEvaluationMixin, Algorithm):
         env_steps = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME))
         updates = 0
         if len(self._buffer) >= max(1, cfg.learning_starts) and cfg.updates_per_iteration:
-            batches = [self._buffer.sample(cfg.train_batch_size_per_learner)
+            # train_batch_size_per_learner rows for each learner and update.
+            num_learners = max(1, cfg.num_learners)
+            batches = [[self._buffer.sample(cfg.train_batch_size_per_learner)
+                        for _ in range(num_learners)]
                        for _ in range(cfg.updates_per_iteration)]
             # Bound as defaults: a closure over `self` would ship the whole algorithm
             # to a remote learner (num_learners=1).
@@ -314,7 +318,8 @@ class MADDPG(LocalEvaluationMixin, Algorithm):
                 lambda learner, b=batches, mods=list(self._agent_modules),
                 dims=list(self._action_dims), disc=list(self._discrete):
                 learner.maddpg_update(b, agent_modules=mods, action_dims=dims, discrete=disc))
-            means = [r.get() for r in results][0]
+            per_learner = [r.get() for r in results]
+            means = {key: float(np.mean([m[key] for m in per_learner])) for key in per_learner[0]}
             for key, value in means.items():
                 self.metrics.log_value((LEARNER_RESULTS, CRITIC_MODULE_ID, key), value, window=1)
             updates = cfg.updates_per_iteration

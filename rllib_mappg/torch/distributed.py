@@ -46,6 +46,15 @@ def all_reduce_max_int(value: int, device=None) -> int:
     return int(t.item())
 
 
+def all_reduce_min_int(value: int, device=None) -> int:
+    """The smallest ``value`` any learner passed."""
+    if world_size() == 1:
+        return int(value)
+    t = torch.tensor([int(value)], dtype=torch.int64, device=device)
+    dist.all_reduce(t, op=dist.ReduceOp.MIN)
+    return int(t.item())
+
+
 def broadcast_from_first(tensors: Iterable[torch.Tensor]) -> None:
     """Overwrites every learner's ``tensors`` with learner 0's (in place)."""
     if world_size() == 1:

@@ -13,6 +13,7 @@ from ray.rllib.core.learner.torch.torch_learner import TorchLearner
 from ray.rllib.utils.annotations import override
 
 from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID
+from rllib_mappg.torch import distributed
 
 
 class RunningRewardStats:
@@ -72,6 +73,20 @@ class MADDPGTorchLearner(TorchLearner):
             torch.set_num_threads(int(threads))
         super().build()
         self._reward_stats = RunningRewardStats()
+        if distributed.world_size() > 1:
+            # As in MAPPGTorchLearner: no DDP, so learner 0's initial weights here.
+            distributed.check_same_layout(list(self._params.values()), "parameters")
+            distributed.broadcast_from_first(
+                t for mid in sorted(self.module.keys(), key=str)
+                for t in self.module[mid].state_dict().values())
+
+    @override(TorchLearner)
+    def _make_modules_ddp_if_necessary(self) -> None:
+        # No DDP wrappers: maddpg_update calls the modules' own methods (q_values,
+        # raw_outputs, target_outputs), not forward_train, so DDP would neither
+        # see those passes nor expose the methods. _step() and the actor step
+        # average the gradients over the learners explicitly.
+        return
 
     @override(TorchLearner)
     def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
@@ -85,13 +100,17 @@ class MADDPGTorchLearner(TorchLearner):
         optim.zero_grad(set_to_none=True)
         loss.backward()
         params = [p for g in optim.param_groups for p in g["params"]]
+        distributed.average_gradients(params)
         norm = torch.nn.utils.clip_grad_norm_(params, float(self.config.grad_clip or 1e9))
         optim.step()
         return float(norm)
 
     @staticmethod
     def _check_finite(value: torch.Tensor, what: str) -> None:
-        if not torch.isfinite(value):
+        # With several learners all of them learn of a bad loss on any one (a
+        # learner raising alone would leave the others waiting in an all-reduce).
+        finite = distributed.all_reduce_min_int(int(bool(torch.isfinite(value))))
+        if not finite:
             raise FloatingPointError(
                 f"MADDPG's {what} is {float(value)}: training stops before applying it "
                 "(checkpoints already written are intact). Lower lr, set grad_clip, keep "
@@ -122,9 +141,14 @@ class MADDPGTorchLearner(TorchLearner):
                 out[i] = part
         return out
 
-    def maddpg_update(self, batches: Sequence[Dict[str, Any]], *, agent_modules: List[str],
+    def maddpg_update(self, batches: Sequence[Any], *, agent_modules: List[str],
                       action_dims: List[int], discrete: List[bool]) -> Dict[str, float]:
         """One gradient step of the critic and of the actors per batch, then Polyak.
+
+        ``batches``: one entry per update, each a joint-transition batch (dict) or,
+        with several learners, a list of one batch per learner (learner r trains on
+        entry r; the gradients are averaged over the learners, and the reward
+        statistics are updated with all entries' rewards).
 
         ``agent_modules[i]`` is agent i's actor module id, in the critic's agent
         order. Returns the means over the batches of ``critic_loss``, ``actor_loss``,
@@ -137,7 +161,11 @@ class MADDPGTorchLearner(TorchLearner):
         logs: Dict[str, List[float]] = {k: [] for k in (
             "critic_loss", "actor_loss", "q_mean", "target_mean", "critic_grad_norm",
             "actor_grad_norm")}
-        for batch in batches:
+        rank = distributed.rank()
+        for group in batches:
+            # One batch per learner and update (a list), or one batch (a dict).
+            group = [group] if isinstance(group, dict) else list(group)
+            batch = group[rank]
             t = {k: torch.as_tensor(np.asarray(v)) for k, v in batch.items()
                  if not isinstance(v, list)}
             obs = [torch.as_tensor(o, dtype=torch.float32) for o in batch["obs"]]
@@ -147,7 +175,10 @@ class MADDPGTorchLearner(TorchLearner):
             reward = t["reward"].float()
             done = t["terminated"].float()
             if cfg.standardise_rewards:
-                self._reward_stats.update(batch["reward"])
+                # All learners' rewards of this update: the statistics stay the same
+                # on every learner (and equal one learner's on the pooled batch).
+                self._reward_stats.update(np.concatenate([
+                    np.asarray(b["reward"]).reshape(-1) for b in group]))
                 reward = self._reward_stats.standardise(reward)
 
             # (1) Critic.
@@ -188,6 +219,9 @@ class MADDPGTorchLearner(TorchLearner):
                 self.get_optimizer(mid).zero_grad(set_to_none=True)
             # The actor loss also reaches the critic's parameters: clear them after.
             actor_loss.backward()
+            distributed.average_gradients([
+                p for mid in actor_ids
+                for g in self.get_optimizer(mid).param_groups for p in g["params"]])
             norms = []
             for mid in actor_ids:
                 optim = self.get_optimizer(mid)

@@ -184,3 +184,48 @@ def test_a_nan_loss_on_one_learner_stops_both_with_the_message():
             algo.learner_group.update(episodes=episodes, num_epochs=1, minibatch_size=None)
     finally:
         algo.stop()
+
+
+def maddpg_config(num_learners: int):
+    from rllib_mappg import MADDPGConfig
+
+    # Box actions: the actor step is deterministic (tanh), unlike the Gumbel-softmax
+    # sample of Discrete actions, which each learner would draw on its own.
+    return (
+        MADDPGConfig()
+        .environment("mamujoco", env_config={"scenario": "Walker2d", "agent_conf": "2x3",
+                                             "agent_obsk": 0})
+        .env_runners(num_env_runners=0, num_envs_per_env_runner=2)
+        .learners(num_learners=num_learners, num_cpus_per_learner=0)
+        .training(env_steps_per_iteration=100, updates_per_iteration=0,
+                  train_batch_size_per_learner=16, learning_starts=10_000,
+                  replay_buffer_capacity=1000, lr=3e-3, share_policy=False)
+        .rl_module(model_config={"actor_hidden": [16], "critic_hidden": [16]})
+        .debugging(seed=0)
+    )
+
+
+def test_maddpg_two_learners_on_halves_match_one_learner_on_all():
+    import tree
+
+    one = maddpg_config(0).build_algo()
+    two = maddpg_config(2).build_algo()
+    try:
+        one.train()  # fills the replay buffer; no update (learning_starts)
+        two.learner_group.set_state(one.learner_group.get_state())
+        kwargs = dict(agent_modules=list(one._agent_modules), action_dims=list(one._action_dims),
+                      discrete=list(one._discrete))
+        whole = [one._buffer.sample(32) for _ in range(3)]
+        halves = [[tree.map_structure(lambda x: x[:16], b), tree.map_structure(lambda x: x[16:], b)]
+                  for b in whole]
+        out_one = one.learner_group._learner.maddpg_update(whole, **kwargs)
+        out_two = [r.get() for r in two.learner_group.foreach_learner(
+            lambda learner: learner.maddpg_update(halves, **kwargs))]
+        after_one, (after_two, other) = weights(one)[0], weights(two)
+        assert_close(other, after_two, atol=0.0)
+        assert_close(after_two, after_one)
+        assert np.mean([o["critic_loss"] for o in out_two]) == pytest.approx(
+            out_one["critic_loss"], rel=1e-4)
+    finally:
+        one.stop()
+        two.stop()
