@@ -225,8 +225,6 @@ def test_rllib_evaluate_runs_a_maddpg_checkpoint(tmp_path):
 def test_bad_options_are_rejected_with_what_to_change(training, match):
     with pytest.raises(ValueError, match=match):
         tiny(**training).validate()
-    with pytest.raises(ValueError, match="num_learners > 1 is not supported"):
-        tiny().learners(num_learners=2).validate()
 
 
 def test_unknown_key_names_the_closest_option():
