@@ -30,10 +30,22 @@ def rank() -> int:
     return 0
 
 
+def collective_device() -> torch.device:
+    """Where tensors must live for this group's collectives: the current GPU under
+    nccl (RLlib's backend for GPU learners), the CPU under gloo."""
+    if world_size() > 1 and dist.get_backend() == "nccl":
+        return torch.device("cuda", torch.cuda.current_device())
+    return torch.device("cpu")
+
+
 def all_reduce_sum(values: torch.Tensor) -> torch.Tensor:
-    """Element-wise sum of ``values`` over all learners (in place; returned)."""
+    """Element-wise sum of ``values`` over all learners; returns the result on
+    ``values``' device (in place where that is the collective device)."""
     if world_size() > 1:
-        dist.all_reduce(values, op=dist.ReduceOp.SUM)
+        on_device = values.to(collective_device())
+        dist.all_reduce(on_device, op=dist.ReduceOp.SUM)
+        if on_device is not values:
+            values.copy_(on_device)
     return values
 
 
@@ -41,7 +53,7 @@ def all_reduce_max_int(value: int, device=None) -> int:
     """The largest ``value`` any learner passed."""
     if world_size() == 1:
         return int(value)
-    t = torch.tensor([int(value)], dtype=torch.int64, device=device)
+    t = torch.tensor([int(value)], dtype=torch.int64, device=device or collective_device())
     dist.all_reduce(t, op=dist.ReduceOp.MAX)
     return int(t.item())
 
@@ -50,7 +62,7 @@ def all_reduce_min_int(value: int, device=None) -> int:
     """The smallest ``value`` any learner passed."""
     if world_size() == 1:
         return int(value)
-    t = torch.tensor([int(value)], dtype=torch.int64, device=device)
+    t = torch.tensor([int(value)], dtype=torch.int64, device=device or collective_device())
     dist.all_reduce(t, op=dist.ReduceOp.MIN)
     return int(t.item())
 
@@ -59,9 +71,13 @@ def broadcast_from_first(tensors: Iterable[torch.Tensor]) -> None:
     """Overwrites every learner's ``tensors`` with learner 0's (in place)."""
     if world_size() == 1:
         return
+    device = collective_device()
     with torch.no_grad():
         for t in tensors:
-            dist.broadcast(t.data, src=0)
+            on_device = t.data.to(device)
+            dist.broadcast(on_device, src=0)
+            if on_device is not t.data:
+                t.data.copy_(on_device)
 
 
 def check_same_layout(params: Sequence[torch.Tensor], what: str) -> None:
@@ -73,7 +89,7 @@ def check_same_layout(params: Sequence[torch.Tensor], what: str) -> None:
     """
     if world_size() == 1:
         return
-    device = params[0].device if params else None
+    device = collective_device()
     local = torch.tensor([len(params), sum(p.numel() for p in params)],
                          dtype=torch.int64, device=device)
     lo, hi = local.clone(), local.clone()
@@ -100,7 +116,7 @@ def average_gradients(params: List[torch.Tensor]) -> bool:
     n = world_size()
     if n == 1 or not params:
         return True
-    device = params[0].device
+    device = collective_device()
     present = torch.tensor([p.grad is not None for p in params], dtype=torch.int32,
                            device=device)
     dist.all_reduce(present, op=dist.ReduceOp.MAX)
@@ -108,7 +124,7 @@ def average_gradients(params: List[torch.Tensor]) -> bool:
     if not chosen:
         return True
     flat = torch.cat([
-        (p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1)
+        (p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1).to(device)
         for p in chosen
     ])
     dist.all_reduce(flat, op=dist.ReduceOp.SUM)
@@ -116,6 +132,6 @@ def average_gradients(params: List[torch.Tensor]) -> bool:
     offset = 0
     for p in chosen:
         size = p.numel()
-        p.grad = flat[offset:offset + size].view_as(p).clone()
+        p.grad = flat[offset:offset + size].view_as(p).to(p.device, copy=True)
         offset += size
     return bool(torch.isfinite(flat).all())
