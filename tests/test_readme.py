@@ -53,7 +53,8 @@ def test_every_train_file_command_of_the_readme_parses_and_validates(monkeypatch
 
 
 def test_every_tuned_example_validates_and_mappo_twins_only_turn_the_aux_phase_off():
-    files = sorted((ROOT / "tuned_examples").glob("*.yaml"))
+    files = sorted((ROOT / "tuned_examples").glob("*.yaml")) + sorted(
+        (ROOT / "tuned_examples" / "cluster").glob("*.yaml"))
     assert files
     for path in files:
         for exp in load_experiments(str(path)).values():
@@ -66,6 +67,29 @@ def test_every_tuned_example_validates_and_mappo_twins_only_turn_the_aux_phase_o
         assert a["config"].pop("use_aux_phase") is False
         assert b["config"].pop("use_aux_phase") is True
         assert a["config"] == b["config"] and a["stop"] == b["stop"] and a["env"] == b["env"]
+
+
+def test_cluster_walker_example_is_the_two_core_run_scaled_out():
+    """Per-learner batch options shrink with num_learners so every update sees the
+    same env steps in the same minibatch count; all algorithm settings are equal."""
+    small = next(iter(yaml.safe_load((ROOT / "tuned_examples" / "mappg_walker.yaml")
+                                     .read_text()).values()))
+    big = next(iter(yaml.safe_load((ROOT / "tuned_examples" / "cluster" /
+                                    "mappg_walker_32cpu.yaml").read_text()).values()))
+    a, b = small["config"], big["config"]
+    n = b["num_learners"]
+    assert n >= 2 and a.get("num_learners", 0) <= 1
+    assert b["train_batch_size_per_learner"] * n == a["train_batch_size_per_learner"]
+    assert (a["train_batch_size_per_learner"] // a["minibatch_size"]
+            == b["train_batch_size_per_learner"] // b["minibatch_size"])
+    scaling = {"num_learners", "num_cpus_per_learner", "num_env_runners",
+               "num_cpus_per_env_runner", "num_envs_per_env_runner",
+               "train_batch_size_per_learner", "minibatch_size"}
+    assert {k: v for k, v in a.items() if k not in scaling} == {
+        k: v for k, v in b.items() if k not in scaling}
+    assert small["stop"] == big["stop"] and small["env"] == big["env"]
+    cpus = b["num_env_runners"] * b["num_cpus_per_env_runner"] + n * b["num_cpus_per_learner"] + 1
+    assert cpus <= 32
 
 
 def run_readme_python(tmp_path, marker, old_path, new_path):
