@@ -174,7 +174,8 @@ class _NoStateEnv(MultiAgentEnv):
         raise NotImplementedError
 
 
-register_env("no_state_env", lambda cfg: _NoStateEnv(cfg))
+def _no_state_env(cfg):
+    return _NoStateEnv(cfg)
 
 
 @pytest.mark.parametrize(
@@ -248,6 +249,9 @@ def test_aux_minibatches_are_sized_like_the_policy_phase(aux_minibatch_size, exp
 
 
 def test_env_without_global_state_is_rejected():
+    # Registered here, not at import: Tune's registry forgets registrations when a
+    # test (tests/test_cluster.py) swaps the Ray session.
+    register_env("no_state_env", _no_state_env)
     with pytest.raises(ValueError, match="global state"):
         MAPPGConfig().environment("no_state_env").validate()
 

@@ -117,8 +117,8 @@ class CentralisedCriticGAE(ConnectorV2):
         n_arr = np.asarray(n_seqs)
         for k in range(max(n_seqs, default=0)):
             eps = np.flatnonzero(n_arr > k)
-            rows = torch.as_tensor(starts[eps] + k)
-            eps_t = torch.as_tensor(eps)
+            rows = torch.as_tensor(starts[eps] + k, device=state.device)
+            eps_t = torch.as_tensor(eps, device=state.device)
             v, out = critic.sequence_values(state[rows], h[eps_t])
             values[rows], h_in[rows], outs[rows] = v, h[eps_t], out
             h[eps_t] = out[:, -1]

@@ -166,11 +166,14 @@ class MADDPGTorchLearner(TorchLearner):
             # One batch per learner and update (a list), or one batch (a dict).
             group = [group] if isinstance(group, dict) else list(group)
             batch = group[rank]
-            t = {k: torch.as_tensor(np.asarray(v)) for k, v in batch.items()
+            # Replay rows arrive as numpy: onto the learner's device (a GPU learner).
+            dev = self._device
+            t = {k: torch.as_tensor(np.asarray(v), device=dev) for k, v in batch.items()
                  if not isinstance(v, list)}
-            obs = [torch.as_tensor(o, dtype=torch.float32) for o in batch["obs"]]
-            next_obs = [torch.as_tensor(o, dtype=torch.float32) for o in batch["next_obs"]]
-            acts = [torch.as_tensor(a) for a in batch["actions"]]
+            obs = [torch.as_tensor(o, dtype=torch.float32, device=dev) for o in batch["obs"]]
+            next_obs = [torch.as_tensor(o, dtype=torch.float32, device=dev)
+                        for o in batch["next_obs"]]
+            acts = [torch.as_tensor(a, device=dev) for a in batch["actions"]]
             state, next_state = t["state"].float(), t["next_state"].float()
             reward = t["reward"].float()
             done = t["terminated"].float()

@@ -157,7 +157,8 @@ class MADDPGActorTorchRLModule(TorchRLModule, InferenceOnlyAPI):
         (argmax / tanh mean) or, with ``explore``, sampled with the exploration
         noise; Box actions scaled to the space with ``normalize_actions``.
         """
-        obs = torch.as_tensor(np.asarray(local_obs, dtype=np.float32))
+        obs = torch.as_tensor(np.asarray(local_obs, dtype=np.float32),
+                              device=next(self.parameters()).device)
         if obs.ndim != 2:
             raise ValueError(
                 f"compute_actions takes local_obs [B, obs_dim]; got {tuple(obs.shape)}."

@@ -179,8 +179,9 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         Returns:
             (actions [B, ...] as numpy, next state ``{"h": [B, gru_hidden]}``).
         """
-        obs = torch.as_tensor(np.asarray(local_obs, dtype=np.float32))
-        h = torch.as_tensor(np.asarray(state["h"], dtype=np.float32))
+        device = next(self.parameters()).device
+        obs = torch.as_tensor(np.asarray(local_obs, dtype=np.float32), device=device)
+        h = torch.as_tensor(np.asarray(state["h"], dtype=np.float32), device=device)
         if obs.ndim != 2 or h.ndim != 2 or obs.shape[0] != h.shape[0]:
             raise ValueError(
                 f"compute_actions takes local_obs [B, obs_dim] and state['h'] [B, "
