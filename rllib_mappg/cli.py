@@ -240,6 +240,7 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
             "another --storage-path or experiment name; nothing there was touched."
         )
     ray.init(ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
+    _check_trial_fits(algo_cls, exp)
     num_samples = int(exp.get("num_samples", 1))
     printer = _make_printer()(
         many_trials=_count_variants(dict(exp.get("config") or {})) * num_samples > 1
@@ -288,6 +289,37 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
         if result.checkpoint is not None:
             paths.append(result.checkpoint.path)
     return status, paths
+
+
+def _check_trial_fits(algo_cls, exp: Dict[str, Any]) -> None:
+    """Fails before Tune starts if one trial asks for more CPUs/GPUs than this Ray
+    instance has: Tune would wait for them forever, printing a warning a minute.
+    On a cluster named by RAY_ADDRESS (which may autoscale) it only warns."""
+    import ray
+
+    config_dict = _first_variant(dict(exp.get("config") or {}))
+    if exp.get("env") is not None:
+        config_dict["env"] = exp["env"]
+    config = algo_cls.get_default_config().update_from_dict(config_dict)
+    wanted = algo_cls.default_resource_request(config).required_resources
+    have = ray.cluster_resources()
+    short = {k: (float(wanted[k]), float(have.get(k, 0.0))) for k in ("CPU", "GPU")
+             if float(wanted.get(k, 0.0)) > float(have.get(k, 0.0)) + 1e-9}
+    if not short:
+        return
+    what = "; ".join(f"{v[0]:g} {k}s wanted, {v[1]:g} available" for k, v in short.items())
+    message = (
+        f"One trial asks for more than this Ray instance has ({what}): the trial's "
+        f"driver {config.num_cpus_for_main_process:g} CPU, {config.num_env_runners} env "
+        f"runner(s) x {config.num_cpus_per_env_runner:g} CPU, "
+        f"{config.num_learners} learner(s) x {config.num_cpus_per_learner} CPU. Lower "
+        "num_cpus_per_env_runner / num_cpus_per_learner (fractions are fine), "
+        "num_env_runners or num_learners, or start Ray with more (logical) CPUs: "
+        "`ray start --head --num-cpus N` and RAY_ADDRESS=127.0.0.1:6379."
+    )
+    if os.environ.get("RAY_ADDRESS", "local") in ("", "local"):
+        raise CLIError(message)
+    print(f"warning: {message} Waiting in case the cluster scales up.", file=sys.stderr)
 
 
 def _first_line(error: BaseException) -> str:

@@ -46,6 +46,15 @@ def test_missing_file(tmp_path, capsys):
     assert code == 2 and "No such file" in err
 
 
+def test_a_trial_larger_than_the_ray_instance_fails_before_tune_waits_forever(tmp_path, capsys):
+    # The suite's Ray instance has 2 CPUs; 1 (trial driver) + 2 learners x 1 CPU = 3.
+    path = write(tmp_path, TINY.replace("num_env_runners: 0", "num_env_runners: 0\n    num_learners: 2\n    num_cpus_per_learner: 1"))
+    code, err = run_main(capsys, "train", "file", path, "--storage-path", str(tmp_path / "runs"))
+    assert code == 2
+    assert "3 CPUs wanted, 2 available" in err and "num_cpus_per_learner" in err
+    assert not (tmp_path / "runs" / "tiny-spread").exists()
+
+
 def test_bad_yaml(tmp_path, capsys):
     code, err = run_main(capsys, "train", "file", write(tmp_path, "a: [1, 2\nb: :"))
     assert code == 2 and "not valid YAML" in err
