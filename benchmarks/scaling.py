@@ -28,13 +28,13 @@ Usage (repository root, package virtualenv)::
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import time
 from typing import Any, Dict
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from bench_common import tuned_mappg_config, write_json  # noqa: E402
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 
 SETTINGS = [
@@ -47,13 +47,7 @@ AUX_KEYS = ("aux_value_loss", "aux_kl", "aux_loss")
 
 
 def build_config(num_learners: int, quick: bool):
-    from rllib_mappg import MAPPGConfig
-    from rllib_mappg.cli import load_experiments
-
-    here = os.path.dirname(os.path.abspath(__file__))
-    (exp,) = load_experiments(os.path.join(here, "..", "tuned_examples",
-                                           "mappg_spread.yaml")).values()
-    config = MAPPGConfig().update_from_dict({**exp["config"], "env": exp["env"]})
+    config = tuned_mappg_config("mappg_spread.yaml")
     total = 3200 if not quick else 400
     config.training(train_batch_size_per_learner=total // max(1, num_learners))
     config.env_runners(num_env_runners=2, num_cpus_per_env_runner=0.5,
@@ -118,8 +112,7 @@ def main(argv=None) -> None:
     load_before = os.getloadavg()
     rows = [measure(name, nl, nn, cycles, args.quick) for name, nl, nn in SETTINGS]
     base = rows[0]["env_steps_per_s"]
-    print(f"MAPPG Spread-3, {cycles} aux cycles per setting, {os.cpu_count()} CPUs "
-          f"({platform.processor() or platform.machine()})\n")
+    print(f"MAPPG Spread-3, {cycles} aux cycles per setting, {os.cpu_count()} CPUs\n")
     print("| setting | runner nodes | env steps/s | vs 1 learner, 1 node |")
     print("|---|---:|---:|---:|")
     for r in rows:
@@ -132,14 +125,7 @@ def main(argv=None) -> None:
     for r in rows:
         print(f"| {r['setting']} | " + " | ".join(
             f"{r['aux_phase'].get(k, float('nan')):.4g}" for k in keys) + " |")
-    out = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor(),
-                       "python": platform.python_version(),
-                       "load_before": load_before, "load_after": os.getloadavg()},
-           "date": time.strftime("%Y-%m-%d"), "quick": args.quick, "rows": rows}
-    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-    with open(args.json, "w") as f:
-        json.dump(out, f, indent=2)
-    print(f"\nwritten: {args.json}")
+    write_json(args.json, {"quick": args.quick, "rows": rows}, load_before=load_before)
 
 
 if __name__ == "__main__":

@@ -44,6 +44,18 @@ def value_error_loss(err: torch.Tensor, use_huber: bool, huber_delta: float) -> 
     return err**2 / 2
 
 
+def critic_error_sum(critic, batch: Dict[str, Any], *, use_huber: bool,
+                     huber_delta: float) -> Tuple[torch.Tensor, torch.Tensor]:
+    """The critic's aux-phase value loss on one module's minibatch: the sum of the
+    element-wise loss against the ValueNorm-normalised targets over the unmasked
+    steps, and the number of those steps."""
+    mask = batch[Columns.LOSS_MASK].float()
+    target = critic.value_norm.normalize(batch[Postprocessing.VALUE_TARGETS])
+    values = critic.batch_values(batch)
+    err = value_error_loss(target - values, use_huber, huber_delta)
+    return (err * mask).sum(), mask.sum()
+
+
 def aux_policy_loss(
     module,
     batch: Dict[str, Any],
@@ -452,13 +464,10 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
                     idx = splits[mid][j]
                     if len(idx) == 0:
                         continue
-                    mb = _take(d, idx)
-                    mask = mb[Columns.LOSS_MASK].float()
-                    target = critic.value_norm.normalize(mb[Postprocessing.VALUE_TARGETS])
-                    values = critic.batch_values(mb)
-                    err = value_error_loss(target - values, cfg.use_huber, cfg.huber_delta)
-                    err_sum = err_sum + (err * mask).sum()
-                    count = count + mask.sum()
+                    mb_sum, mb_count = critic_error_sum(
+                        critic, _take(d, idx), use_huber=cfg.use_huber, huber_delta=cfg.huber_delta)
+                    err_sum = err_sum + mb_sum
+                    count = count + mb_count
                 critic_loss = err_sum / count.clamp(min=1.0)
                 self._check_finite(critic_loss, "aux-phase critic loss", CRITIC_MODULE_ID)
                 self._gradient_step({CRITIC_MODULE_ID: cfg.vf_loss_coeff * critic_loss})

@@ -10,7 +10,6 @@ move by ~1e-3 per step.
 """
 
 import copy
-import os
 
 import numpy as np
 import pytest
