@@ -12,8 +12,13 @@ from rllib_mappg.mappg import MAPPG, MAPPO, MAPPGConfig, MAPPOConfig
 register_envs()
 
 
-def _register_algorithms() -> None:
-    # `run: MAPPG` in YAML files and Tune look trainables up by name.
+def register_algorithms() -> None:
+    """Register "MAPPG", "MAPPO" and "MADDPG" as Tune trainables (done at import).
+
+    `run: MAPPG` in YAML files and Tune look trainables up by name. Tune's registry
+    forgets registrations across a ``ray.shutdown()``: call this (and
+    :func:`register_envs`) again after starting a new Ray session in the same process.
+    """
     from ray.tune.registry import register_trainable
 
     register_trainable("MAPPG", MAPPG)
@@ -21,8 +26,8 @@ def _register_algorithms() -> None:
     register_trainable("MADDPG", MADDPG)
 
 
-_register_algorithms()
+register_algorithms()
 
 __all__ = ["MADDPG", "MADDPGConfig", "MAPPG", "MAPPO", "MAPPGConfig", "MAPPOConfig",
-           "register_envs"]
+           "register_algorithms", "register_envs"]
 __version__ = "0.1.0"

@@ -14,9 +14,17 @@ import pytest
 import ray
 from ray.cluster_utils import Cluster
 
-from rllib_mappg import MAPPGConfig
+from rllib_mappg import MAPPGConfig, register_algorithms, register_envs
 
 SECOND_NODE = "second_node"
+
+
+def _new_session(**init_kwargs) -> None:
+    ray.init(**init_kwargs)
+    # Tune's registry does not outlive a Ray session: what the package registered at
+    # import, again (tests after this module look "MAPPG" etc. up by name).
+    register_envs()
+    register_algorithms()
 
 
 @pytest.fixture
@@ -25,14 +33,14 @@ def two_node_cluster(ray_session):
     ray.shutdown()
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 2})
     second = cluster.add_node(num_cpus=1, resources={SECOND_NODE: 1})
-    ray.init(address=cluster.address, log_to_driver=False)
+    _new_session(address=cluster.address, log_to_driver=False)
     cluster.wait_for_nodes()
     try:
         yield cluster, second
     finally:
         ray.shutdown()
         cluster.shutdown()
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        _new_session(num_cpus=2, include_dashboard=False, log_to_driver=False)
 
 
 def config(num_learners: int) -> MAPPGConfig:

@@ -49,22 +49,22 @@ def all_reduce_sum(values: torch.Tensor) -> torch.Tensor:
     return values
 
 
-def all_reduce_max_int(value: int, device=None) -> int:
+def _all_reduce_int(value: int, op) -> int:
+    if world_size() == 1:
+        return int(value)
+    t = torch.tensor([int(value)], dtype=torch.int64, device=collective_device())
+    dist.all_reduce(t, op=op)
+    return int(t.item())
+
+
+def all_reduce_max_int(value: int) -> int:
     """The largest ``value`` any learner passed."""
-    if world_size() == 1:
-        return int(value)
-    t = torch.tensor([int(value)], dtype=torch.int64, device=device or collective_device())
-    dist.all_reduce(t, op=dist.ReduceOp.MAX)
-    return int(t.item())
+    return _all_reduce_int(value, dist.ReduceOp.MAX)
 
 
-def all_reduce_min_int(value: int, device=None) -> int:
+def all_reduce_min_int(value: int) -> int:
     """The smallest ``value`` any learner passed."""
-    if world_size() == 1:
-        return int(value)
-    t = torch.tensor([int(value)], dtype=torch.int64, device=device or collective_device())
-    dist.all_reduce(t, op=dist.ReduceOp.MIN)
-    return int(t.item())
+    return _all_reduce_int(value, dist.ReduceOp.MIN)
 
 
 def broadcast_from_first(tensors: Iterable[torch.Tensor]) -> None:
@@ -100,6 +100,32 @@ def check_same_layout(params: Sequence[torch.Tensor], what: str) -> None:
             f"MAPPG: the learners hold different {what} (parameter count/size "
             f"{lo.tolist()} .. {hi.tolist()}). Every learner must build the same "
             "modules: check that the RLModule spec does not depend on the process.")
+
+
+class ExplicitSyncLearnerMixin:
+    """For a TorchLearner whose gradients are averaged by :func:`average_gradients`
+    instead of DDP (put it before ``TorchLearner`` in the bases).
+
+    DDP all-reduces only the gradients of passes through its own ``forward()``; MAPPG
+    evaluates its critic inside ``compute_losses()`` and the actors' state branch and
+    aux head in the aux phase, MADDPG calls its modules' own methods (``q_values``,
+    ``raw_outputs``, ``target_outputs``): under DDP those gradients would stay
+    per-learner and the learners' weights would drift apart silently. So no DDP
+    wrappers, and learner 0's initial weights broadcast once (DDP's constructor did
+    that; learners built without a seed start from different weights).
+    """
+
+    def _make_modules_ddp_if_necessary(self) -> None:
+        return
+
+    def _sync_initial_weights(self) -> None:
+        """Call at the end of ``build()``."""
+        if world_size() == 1:
+            return
+        check_same_layout(list(self._params.values()), "parameters")
+        broadcast_from_first(
+            t for mid in sorted(self.module.keys(), key=str)
+            for t in self.module[mid].state_dict().values())
 
 
 def average_gradients(params: List[torch.Tensor]) -> bool:

@@ -50,7 +50,7 @@ def polyak_update(pairs, tau: float) -> None:
                 tp.mul_(1.0 - tau).add_(p, alpha=tau)
 
 
-class MADDPGTorchLearner(TorchLearner):
+class MADDPGTorchLearner(distributed.ExplicitSyncLearnerMixin, TorchLearner):
     """Runs MADDPG's updates (:meth:`maddpg_update`) on batches the algorithm draws
     from its replay buffer; RLlib's ``update()`` path (episodes through the learner
     connector) does not apply to replayed joint transitions.
@@ -73,20 +73,7 @@ class MADDPGTorchLearner(TorchLearner):
             torch.set_num_threads(int(threads))
         super().build()
         self._reward_stats = RunningRewardStats()
-        if distributed.world_size() > 1:
-            # As in MAPPGTorchLearner: no DDP, so learner 0's initial weights here.
-            distributed.check_same_layout(list(self._params.values()), "parameters")
-            distributed.broadcast_from_first(
-                t for mid in sorted(self.module.keys(), key=str)
-                for t in self.module[mid].state_dict().values())
-
-    @override(TorchLearner)
-    def _make_modules_ddp_if_necessary(self) -> None:
-        # No DDP wrappers: maddpg_update calls the modules' own methods (q_values,
-        # raw_outputs, target_outputs), not forward_train, so DDP would neither
-        # see those passes nor expose the methods. _step() and the actor step
-        # average the gradients over the learners explicitly.
-        return
+        self._sync_initial_weights()
 
     @override(TorchLearner)
     def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):

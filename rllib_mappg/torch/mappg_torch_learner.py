@@ -98,7 +98,7 @@ def _take(batch: Dict[str, Any], idx: torch.Tensor) -> Dict[str, Any]:
     return tree.map_structure(lambda x: x[idx], batch)
 
 
-class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
+class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, TorchLearner):
     """Policy phase: per actor module the clipped surrogate and entropy bonus; one
     critic loss pooled over every actor module's batch (all agents' steps score
     the same V(s)). Aux phase: :meth:`run_aux_phase`."""
@@ -116,30 +116,13 @@ class MAPPGTorchLearner(MAPPGLearner, TorchLearner):
         # The aux phase's own Adam per actor (aux_optimizer="separate"), made on first use.
         self._aux_optimizers: Dict[str, torch.optim.Optimizer] = {}
         self._nonfinite_loss: Optional[str] = None
-        if distributed.world_size() > 1:
-            # DDP's constructor would have broadcast learner 0's weights; without it
-            # (see _make_modules_ddp_if_necessary) learners built without a seed
-            # start from different initial weights.
-            distributed.check_same_layout(list(self._params.values()), "parameters")
-            distributed.broadcast_from_first(
-                t for mid in sorted(self.module.keys(), key=str)
-                for t in self.module[mid].state_dict().values())
-
-    @override(TorchLearner)
-    def _make_modules_ddp_if_necessary(self) -> None:
-        # No DDP wrappers: DDP all-reduces only gradients that flow from its own
-        # forward(), but MAPPG evaluates the critic inside compute_losses() and the
-        # actors' state branch and aux head in the aux phase, outside any
-        # forward_train() call: under DDP those gradients would stay per-learner
-        # and the learners' weights would drift apart silently. compute_gradients()
-        # averages every gradient explicitly instead (one flat all-reduce per step).
-        return
+        self._sync_initial_weights()
 
     @override(TorchLearner)
     def _uncompiled_update(self, batch: Dict, **kwargs):
         # TorchLearner's version, less its DDP `no_sync()` contexts around the
         # optimizer step, which assume DDP-wrapped modules when num_learners > 1
-        # (there are none: see _make_modules_ddp_if_necessary).
+        # (there are none: see ExplicitSyncLearnerMixin; compute_gradients() averages).
         self._compute_off_policyness(batch)
         fwd_out = self.module.forward_train(batch)
         loss_per_module = self.compute_losses(fwd_out=fwd_out, batch=batch)
