@@ -1,0 +1,55 @@
+"""cProfile of MAPPG's learner connector pipeline on one Spread-3 iteration.
+
+The pipeline turns an iteration's episodes into the padded train batch (RLlib's
+default learner pieces, the package's agent order, AddOneTsToEpisodesAndTruncate,
+the recurrent critic's pass and GAE in CentralisedCriticGAE); benchmarks/phase_limit.py
+shows it is the policy phase's main distance from its plain-torch limit. Prints the
+top functions by cumulative time over 3 calls (after one warm-up call).
+
+Usage (repository root, package virtualenv, quiet cores)::
+
+    python benchmarks/profile_learner_connector.py
+"""
+
+from __future__ import annotations
+
+import copy
+import cProfile
+import os
+import pstats
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from bench_common import tuned_mappg_config  # noqa: E402
+
+
+def main() -> None:
+    import ray
+
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    config = tuned_mappg_config("mappg_spread.yaml")
+    config.env_runners(num_env_runners=0, num_envs_per_env_runner=64).debugging(seed=0)
+    algo = config.build_algo()
+    try:
+        learner = algo.learner_group._learner  # the local learner (num_learners=0)
+        episodes = algo.env_runner.sample(num_timesteps=config.train_batch_size_per_learner)
+
+        def run(calls: int) -> None:
+            for _ in range(calls):
+                learner._learner_connector(rl_module=learner.module, batch={},
+                                           episodes=copy.deepcopy(episodes),
+                                           shared_data={}, metrics=None)
+
+        run(1)
+        profile = cProfile.Profile()
+        profile.enable()
+        run(3)
+        profile.disable()
+        pstats.Stats(profile).sort_stats("cumulative").print_stats(30)
+    finally:
+        algo.stop()
+        ray.shutdown()
+
+
+if __name__ == "__main__":
+    main()
