@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import logging
 import time
-
-import ray
 from typing import Any, Dict, Optional, Type
 
+import ray
 from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
