@@ -2,7 +2,7 @@
 
 RLlib starts a torch process group (gloo on CPU, nccl on GPUs) for every learner
 group with two or more learners. MAPPG synchronises through it explicitly instead
-of through DDP (see ``MAPPGTorchLearner._make_modules_ddp_if_necessary``). Every
+of through DDP (see :class:`ExplicitSyncLearnerMixin`). Every
 function here is a no-op outside such a group, so the single-learner path keeps its
 exact numbers; inside one, every learner must call the same functions in the same
 order (each is a collective).
@@ -10,7 +10,7 @@ order (each is a collective).
 
 from __future__ import annotations
 
-from typing import Iterable, List, Sequence
+from typing import Iterable, List, Optional, Sequence
 
 import torch
 import torch.distributed as dist
@@ -49,22 +49,13 @@ def all_reduce_sum(values: torch.Tensor) -> torch.Tensor:
     return values
 
 
-def _all_reduce_int(value: int, op) -> int:
+def all_reduce_max_int(value: int) -> int:
+    """The largest ``value`` any learner passed."""
     if world_size() == 1:
         return int(value)
     t = torch.tensor([int(value)], dtype=torch.int64, device=collective_device())
-    dist.all_reduce(t, op=op)
+    dist.all_reduce(t, op=dist.ReduceOp.MAX)
     return int(t.item())
-
-
-def all_reduce_max_int(value: int) -> int:
-    """The largest ``value`` any learner passed."""
-    return _all_reduce_int(value, dist.ReduceOp.MAX)
-
-
-def all_reduce_min_int(value: int) -> int:
-    """The smallest ``value`` any learner passed."""
-    return _all_reduce_int(value, dist.ReduceOp.MIN)
 
 
 def broadcast_from_first(tensors: Iterable[torch.Tensor]) -> None:
@@ -113,10 +104,32 @@ class ExplicitSyncLearnerMixin:
     per-learner and the learners' weights would drift apart silently. So no DDP
     wrappers, and learner 0's initial weights broadcast once (DDP's constructor did
     that; learners built without a seed start from different weights).
+
+    Non-finite losses: a learner raising alone would leave the others waiting in the
+    next all-reduce, so with several learners :meth:`_raise_or_defer_nonfinite`
+    keeps the message and :meth:`_sync_gradients` raises on every learner at once,
+    after the step's all-reduce and before any optimizer steps.
     """
+
+    _nonfinite_loss: Optional[str] = None
 
     def _make_modules_ddp_if_necessary(self) -> None:
         return
+
+    def _raise_or_defer_nonfinite(self, message: str) -> None:
+        if world_size() == 1:
+            raise FloatingPointError(message)
+        self._nonfinite_loss = self._nonfinite_loss or message
+
+    def _sync_gradients(self, params: List[torch.Tensor]) -> None:
+        """Averages ``params``' gradients over the learners (see
+        :func:`average_gradients`); raises if any learner's loss was not finite."""
+        finite = average_gradients(params)
+        pending, self._nonfinite_loss = self._nonfinite_loss, None
+        if pending is not None or not finite:
+            raise FloatingPointError(pending or (
+                "Another learner's loss was not finite (that learner's error names the "
+                "module and what to change); nothing was applied from this step."))
 
     def _sync_initial_weights(self) -> None:
         """Call at the end of ``build()``."""

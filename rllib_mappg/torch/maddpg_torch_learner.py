@@ -87,18 +87,14 @@ class MADDPGTorchLearner(distributed.ExplicitSyncLearnerMixin, TorchLearner):
         optim.zero_grad(set_to_none=True)
         loss.backward()
         params = [p for g in optim.param_groups for p in g["params"]]
-        distributed.average_gradients(params)
+        self._sync_gradients(params)
         norm = torch.nn.utils.clip_grad_norm_(params, float(self.config.grad_clip or 1e9))
         optim.step()
         return float(norm)
 
-    @staticmethod
-    def _check_finite(value: torch.Tensor, what: str) -> None:
-        # With several learners all of them learn of a bad loss on any one (a
-        # learner raising alone would leave the others waiting in an all-reduce).
-        finite = distributed.all_reduce_min_int(int(bool(torch.isfinite(value))))
-        if not finite:
-            raise FloatingPointError(
+    def _check_finite(self, value: torch.Tensor, what: str) -> None:
+        if not torch.isfinite(value):
+            self._raise_or_defer_nonfinite(
                 f"MADDPG's {what} is {float(value)}: training stops before applying it "
                 "(checkpoints already written are intact). Lower lr, set grad_clip, keep "
                 "standardise_rewards on, or check the env's rewards and observations."
@@ -209,7 +205,7 @@ class MADDPGTorchLearner(distributed.ExplicitSyncLearnerMixin, TorchLearner):
                 self.get_optimizer(mid).zero_grad(set_to_none=True)
             # The actor loss also reaches the critic's parameters: clear them after.
             actor_loss.backward()
-            distributed.average_gradients([
+            self._sync_gradients([
                 p for mid in actor_ids
                 for g in self.get_optimizer(mid).param_groups for p in g["params"]])
             norms = []

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from typing import Any, Dict, Iterator, Optional, Tuple
+from typing import Any, Dict, Iterator, Tuple
 
 import numpy as np
 import torch
@@ -86,10 +86,6 @@ def aux_policy_loss(
     return value_loss + kl_coeff * kl, value_loss, kl
 
 
-_NONFINITE_ADVICE = (
-    "Checkpoints already written are intact. Lower lr (or aux_lr), check the env's "
-    "rewards and observations for NaN/inf, or keep grad_clip set.")
-
 #: Learner state key of the aux phase's own Adam states (``aux_optimizer="separate"``).
 AUX_OPTIMIZER_COMPONENT = "mappg_aux_optimizers"
 
@@ -115,7 +111,6 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         super().build()
         # The aux phase's own Adam per actor (aux_optimizer="separate"), made on first use.
         self._aux_optimizers: Dict[str, torch.optim.Optimizer] = {}
-        self._nonfinite_loss: Optional[str] = None
         self._sync_initial_weights()
 
     @override(TorchLearner)
@@ -139,17 +134,6 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             self._sync_gradients(list(self._params.values()))
             grads = {ref: p.grad for ref, p in self._params.items()}
         return grads
-
-    def _sync_gradients(self, params) -> None:
-        """Averages ``params``' gradients over the learners; raises on all of them
-        at once if any learner's loss was not finite (raising on one alone would
-        leave the others waiting in the next collective)."""
-        finite = distributed.average_gradients(params)
-        pending, self._nonfinite_loss = self._nonfinite_loss, None
-        if pending is not None or not finite:
-            raise FloatingPointError(pending or (
-                "MAPPG: another learner's loss was not finite (its error names the "
-                "module); nothing was applied from this minibatch. " + _NONFINITE_ADVICE))
 
     @override(TorchLearner)
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
@@ -245,15 +229,11 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
 
     def _check_finite(self, value: torch.Tensor, what: str, module_id: ModuleID) -> None:
         if not torch.isfinite(value):
-            message = (
+            self._raise_or_defer_nonfinite(
                 f"MAPPG: the {what} of module {module_id!r} is {value.item()}. Nothing "
-                f"was applied from this minibatch. {_NONFINITE_ADVICE}")
-            if distributed.world_size() > 1:
-                # Raised by _sync_gradients() after this step's all-reduce, when
-                # every learner knows.
-                self._nonfinite_loss = self._nonfinite_loss or message
-                return
-            raise FloatingPointError(message)
+                "was applied from this minibatch; checkpoints already written are "
+                "intact. Lower lr (or aux_lr), check the env's rewards and "
+                "observations for NaN/inf, or keep grad_clip set.")
 
     @override(TorchLearner)
     def compute_losses(self, *, fwd_out: Dict[str, Any], batch: Dict[str, Any]) -> Dict[str, Any]:
