@@ -37,8 +37,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from bench_common import tuned_mappg_config, write_json  # noqa: E402
 
 
-def build(quick: bool):
+def build(quick: bool, threads: int = 1):
     config = tuned_mappg_config("mappg_spread.yaml")
+    config.training(torch_threads_per_learner=threads)
     config.env_runners(num_env_runners=0, num_envs_per_env_runner=64 if not quick else 4)
     if quick:
         config.training(train_batch_size_per_learner=200, num_epochs=2)
@@ -120,6 +121,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=3, help="aux cycles timed (3)")
     parser.add_argument("--quick", action="store_true", help="tiny batch (numbers not meaningful)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads of the learner (1)")
     parser.add_argument("--json", default="phase_limit.json", help="output file")
     args = parser.parse_args(argv)
     load_before = os.getloadavg()
@@ -128,7 +130,7 @@ def main(argv=None) -> None:
     import torch
 
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
-    algo = build(args.quick)
+    algo = build(args.quick, args.threads)
     learner = algo.learner_group._learner  # the local learner (num_learners=0)
     cfg = algo.config
     captured: List[Dict[str, Any]] = []

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any, Dict, Optional, Type
+from typing import Any, Dict, Optional, Type, Union
 
 import ray
 from ray.rllib.algorithms.algorithm import Algorithm
@@ -92,10 +92,15 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
             spread the per-step forward pass (dispatch-bound, about flat in batch
             size) over more env steps. Ray's bundle is 1 + 2 x 0.5 = 2 CPUs. Runners
             set torch to one thread (``LeanMultiAgentEnvRunner``).
-        torch_threads_per_learner (1): torch intra-op threads of the learner's
-            process (the driver when num_learners=0); None keeps torch's default.
-            A second thread gains little for these small networks and, when
-            another process holds the other core, makes updates many times slower.
+        torch_threads_per_learner ("auto"): torch intra-op threads of the learner's
+            process (the driver when num_learners=0); an int, or None for torch's
+            default. "auto" counts the CPUs the learner has to itself while it
+            updates: with num_learners=0 the driver's plus the env runners'
+            (sampling and updates take turns), i.e. 1 + 2 x 0.5 = 2 threads with
+            the defaults; a remote learner's num_cpus_per_learner. Two threads
+            made the Spread-3 policy phase 1.43x and the aux phase 1.63x faster
+            on 2 cores; on a core that another process holds, a second thread
+            makes updates slower, so shared-core layouts (fractional CPUs) get 1.
 
     Auxiliary phase (paper IV.C):
         use_aux_phase (True): False gives plain MAPPO from the same code.
@@ -147,7 +152,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         self.num_cpus_per_env_runner = 0.5
         self.env_runner_cls = LeanMultiAgentEnvRunner
         self.use_lean_env_runner = True
-        self.torch_threads_per_learner = 1
+        self.torch_threads_per_learner = "auto"
         self.callbacks_class = TeamReturnCallback
         self._model_config = {}
         # Policy phase.
@@ -206,7 +211,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         aux_lr: Optional[float] = NotProvided,
         aux_optimizer: str = NotProvided,
         use_lean_env_runner: bool = NotProvided,
-        torch_threads_per_learner: Optional[int] = NotProvided,
+        torch_threads_per_learner: Optional[Union[int, str]] = NotProvided,
         **kwargs,
     ) -> "MAPPGConfig":
         """Sets MAPPG's training options (see the class docstring for each one)."""

@@ -16,6 +16,7 @@ from ray.rllib.utils.annotations import override
 
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
+from rllib_mappg.connectors.zero_pad import use_array_zero_pad
 from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN
 from rllib_mappg.torch import distributed
 
@@ -94,6 +95,8 @@ class MAPPGLearner(Learner, abc.ABC):
             # order of RLlib's episode iteration (CentralisedCriticGAE reads the
             # rows back in that order).
             insert_agent_order(self._learner_connector)
+            # RLlib's padding piece, vectorised (the same batch, a fraction of the time).
+            use_array_zero_pad(self._learner_connector)
 
     @classmethod
     @override(Learner)

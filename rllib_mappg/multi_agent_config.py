@@ -8,7 +8,8 @@ module ids and mapping functions live here so that torch-free code can import th
 from __future__ import annotations
 
 import difflib
-from typing import Any, Dict, Tuple
+import os
+from typing import Any, Dict, Optional, Tuple
 
 import gymnasium as gym
 
@@ -105,11 +106,11 @@ class MultiAgentEnvConfigMixin:
                 f"{self.use_lean_env_runner!r}."
             )
         threads = self.torch_threads_per_learner
-        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
-                                    or threads < 1):
+        if threads is not None and threads != "auto" and (
+                isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
             raise ValueError(
-                f"Invalid {name}: torch_threads_per_learner must be None or an int "
-                f">= 1, got {threads!r}."
+                f"Invalid {name}: torch_threads_per_learner must be None, \"auto\" or an "
+                f"int >= 1, got {threads!r}."
             )
         # use_lean_env_runner picks the lean or the stock multi-agent env runner
         # (a custom env_runner_cls of any other class is left alone).
@@ -187,3 +188,28 @@ __all__ = [
     "map_agent_to_own_module",
     "map_to_shared_policy",
 ]
+
+
+def learner_torch_threads(config) -> Optional[int]:
+    """The torch intra-op thread count ``torch_threads_per_learner`` asks for.
+
+    ``"auto"``: the CPUs the learner has to itself while it updates. The learner in
+    the driver (``num_learners=0``) gets the driver's CPUs plus the env runners'
+    (MAPPG samples and updates in turn, so the runners' cores are idle during the
+    update); a remote learner its ``num_cpus_per_learner``. Rounded down, at least
+    1, at most the cores this process may run on. Counting only reserved CPUs keeps
+    two trials that share cores at one thread each: a second OpenMP thread on a core
+    that another process holds made updates 1.6-1.9x slower than one thread
+    (benchmarks/phase_limit.py beside a busy process, 2 cores).
+    """
+    threads = getattr(config, "torch_threads_per_learner", None)
+    if threads != "auto":
+        return threads
+    if int(config.num_learners or 0) == 0:
+        cpus = float(config.num_cpus_for_main_process or 0) + (
+            int(config.num_env_runners or 0) * float(config.num_cpus_per_env_runner or 0))
+    else:
+        per_learner = config.num_cpus_per_learner
+        cpus = 1.0 if per_learner == "auto" else float(per_learner)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, int(cpus + 1e-9)))

@@ -12,7 +12,7 @@ import torch.nn.functional as F
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
 from ray.rllib.utils.annotations import override
 
-from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID
+from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID, learner_torch_threads
 from rllib_mappg.torch import distributed
 
 
@@ -68,7 +68,7 @@ class MADDPGTorchLearner(distributed.ExplicitSyncLearnerMixin, TorchLearner):
 
     @override(TorchLearner)
     def build(self) -> None:
-        threads = getattr(self.config, "torch_threads_per_learner", None)
+        threads = learner_torch_threads(self.config)
         if threads:
             torch.set_num_threads(int(threads))
         super().build()

@@ -20,6 +20,7 @@ from ray.rllib.utils.typing import ModuleID
 
 from rllib_mappg.mappg import CRITIC_MODULE_ID
 from rllib_mappg.mappg_learner import MAPPGLearner
+from rllib_mappg.multi_agent_config import learner_torch_threads
 from rllib_mappg.torch import distributed
 from rllib_mappg.torch.centralised_critic_torch_rl_module import ValueNorm
 from rllib_mappg.torch.mappg_torch_rl_module import AUX_VALUES
@@ -101,11 +102,9 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
 
     @override(TorchLearner)
     def build(self) -> None:
-        # One intra-op thread by default (config.torch_threads_per_learner): the
-        # updates' 64-wide GEMMs gain little from a second thread on 2 cores, and
-        # a second OpenMP thread spin-waits (10x slower updates were measured) as
-        # soon as another process holds the other core.
-        threads = getattr(self.config, "torch_threads_per_learner", None)
+        # config.torch_threads_per_learner, "auto" by default: the CPUs this learner
+        # has to itself while it updates (see learner_torch_threads).
+        threads = learner_torch_threads(self.config)
         if threads and torch.get_num_threads() != int(threads):
             torch.set_num_threads(int(threads))
         super().build()

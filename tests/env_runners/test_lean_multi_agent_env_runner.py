@@ -358,7 +358,7 @@ def test_config_switches_runner_and_training_matches_stock():
     assert results[True][-1]["mappg"]["aux_phase_ran"] == 1.0
     with pytest.raises(ValueError, match="use_lean_env_runner must be a bool"):
         tiny(use_lean_env_runner="yes").validate()
-    with pytest.raises(ValueError, match="torch_threads_per_learner must be None or an int"):
+    with pytest.raises(ValueError, match="torch_threads_per_learner must be None, \"auto\" or an int"):
         tiny(torch_threads_per_learner=0).validate()
     # Any other env_runner_cls is left alone.
     custom = type("CustomRunner", (LeanMultiAgentEnvRunner,), {})
