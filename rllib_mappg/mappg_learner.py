@@ -8,12 +8,12 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 import tree
 
-from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate
 from ray.rllib.core.columns import Columns
 from ray.rllib.core.learner.learner import Learner
 from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.utils.annotations import override
 
+from rllib_mappg.connectors.add_one_ts import ArrayAddOneTs
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
 from rllib_mappg.connectors.zero_pad import use_array_zero_pad
@@ -82,8 +82,9 @@ class MAPPGLearner(Learner, abc.ABC):
             and self.config.add_default_connectors_to_learner_pipeline
         ):
             # As in PPOLearner: elongate episodes by one step so the bootstrap value
-            # comes out of the same critic pass, and compute GAE last.
-            self._learner_connector.prepend(AddOneTsToEpisodesAndTruncate())
+            # comes out of the same critic pass (RLlib's piece, flags as arrays),
+            # and compute GAE last.
+            self._learner_connector.prepend(ArrayAddOneTs())
             self._learner_connector.append(
                 CentralisedCriticGAE(
                     gamma=self.config.gamma,
@@ -95,7 +96,8 @@ class MAPPGLearner(Learner, abc.ABC):
             # order of RLlib's episode iteration (CentralisedCriticGAE reads the
             # rows back in that order).
             insert_agent_order(self._learner_connector)
-            # RLlib's padding piece, vectorised (the same batch, a fraction of the time).
+            # RLlib's padding piece with array copies (the same batch, a fraction of
+            # the time).
             use_array_zero_pad(self._learner_connector)
 
     @classmethod

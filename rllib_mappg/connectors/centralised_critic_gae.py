@@ -14,13 +14,10 @@ from ray.rllib.core.rl_module.multi_rl_module import MultiRLModule
 from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
-from ray.rllib.utils.postprocessing.zero_padding import (
-    split_and_zero_pad_n_episodes,
-    unpad_data_if_necessary,
-)
 from ray.rllib.utils.typing import EpisodeType
 
 from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
+from rllib_mappg.connectors.zero_pad import pad_episodes, unpad_episodes
 from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN
 from rllib_mappg.torch import distributed
 
@@ -163,7 +160,7 @@ class CentralisedCriticGAE(ConnectorV2):
             def unpad(x):
                 if isinstance(x, torch.Tensor):
                     x = x.detach().cpu().numpy()
-                return unpad_data_if_necessary(episode_lens, np.asarray(x))
+                return unpad_episodes(x, episode_lens)
 
             values = unpad(vf)
             terminateds = unpad(module_batch[Columns.TERMINATEDS]).astype(np.float32)
@@ -194,11 +191,8 @@ class CentralisedCriticGAE(ConnectorV2):
             advantages = (advantages - mean) / max(1e-4, std)
             if module.is_stateful():
                 max_seq_len = module.model_config["max_seq_len"]
-                advantages, targets = (
-                    np.stack(split_and_zero_pad_n_episodes(
-                        x, episode_lens=episode_lens, max_seq_len=max_seq_len), axis=0)
-                    for x in (advantages, targets)
-                )
+                advantages, targets = (pad_episodes(x, episode_lens, max_seq_len)
+                                       for x in (advantages, targets))
             device = module_batch[Columns.VF_PREDS].device
             module_batch[Postprocessing.ADVANTAGES] = torch.as_tensor(
                 advantages, dtype=torch.float32, device=device)

@@ -14,7 +14,7 @@ differently nested items) still go through RLlib's function.
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import tree
@@ -30,7 +30,7 @@ from ray.rllib.utils.annotations import override
 from ray.rllib.utils.postprocessing.zero_padding import split_and_zero_pad
 from ray.rllib.utils.spaces.space_utils import BatchedNdArray
 
-__all__ = ["ArrayZeroPad", "use_array_zero_pad"]
+__all__ = ["ArrayZeroPad", "pad_episodes", "unpad_episodes", "use_array_zero_pad"]
 
 
 def _is_flat_dict(x: Any) -> bool:
@@ -54,6 +54,19 @@ def _unflatten(template: Any, leaves: List[Any]) -> Any:
 
 def _leaf_rows(items: List[Any]) -> Optional[List[np.ndarray]]:
     """Per leaf, all items' rows as one array (time on axis 0); None if irregular."""
+    first = items[0]
+    if not isinstance(first, (dict, tuple, list)):
+        if isinstance(first, BatchedNdArray):
+            if len(items) == 1:
+                return [np.asarray(first)]
+            if all(isinstance(x, BatchedNdArray) for x in items):
+                return [np.concatenate(items, axis=0)]
+            return None
+        if any(isinstance(x, (BatchedNdArray, dict, tuple, list)) for x in items):
+            return None
+        # One item per time step (e.g. AddOneTsToEpisodesAndTruncate's flag lists);
+        # the dtype RLlib's stacking gives: the first array's, or numpy's for scalars.
+        return [np.array(items, dtype=first.dtype if isinstance(first, np.ndarray) else None)]
     leaves = [_flatten(it) for it in items]
     width = len(leaves[0])
     if any(len(lv) != width for lv in leaves):
@@ -89,6 +102,37 @@ def _pad_items(items: List[Any], max_seq_len: int) -> List[Any]:
     if not isinstance(first, (dict, tuple, list)):
         return list(chunked[0])
     return [_unflatten(first, [c[i] for c in chunked]) for i in range(len(chunked[0]))]
+
+
+def _row_positions(episode_lens: Sequence[int], max_seq_len: int) -> Tuple[np.ndarray, int]:
+    """Where each episode row lands in the flattened [chunks * T] padded layout."""
+    lens = np.asarray(episode_lens, dtype=np.int64)
+    chunks = -(-lens // max_seq_len)
+    first_slot = (np.cumsum(chunks) - chunks) * max_seq_len
+    first_row = np.cumsum(lens) - lens
+    return np.repeat(first_slot - first_row, lens) + np.arange(int(lens.sum())), int(chunks.sum())
+
+
+def pad_episodes(rows: np.ndarray, episode_lens: Sequence[int], max_seq_len: int) -> np.ndarray:
+    """Episode-concatenated ``rows`` [sum(L), ...] as zero-padded chunks [C, T, ...].
+
+    The same as stacking RLlib's ``split_and_zero_pad_n_episodes``, in one scatter.
+    """
+    rows = np.asarray(rows)
+    pos, n_chunks = _row_positions(episode_lens, max_seq_len)
+    out = np.zeros((n_chunks * max_seq_len,) + rows.shape[1:], dtype=rows.dtype)
+    out[pos] = rows
+    return out.reshape((n_chunks, max_seq_len) + rows.shape[1:])
+
+
+def unpad_episodes(data: np.ndarray, episode_lens: Sequence[int]) -> np.ndarray:
+    """Inverse of :func:`pad_episodes` for [C, T] data (RLlib's
+    ``unpad_data_if_necessary`` in one gather); 1-D data is returned as it is."""
+    data = np.asarray(data)
+    if data.ndim == 1:
+        return data
+    pos, _ = _row_positions(episode_lens, data.shape[1])
+    return data.reshape((-1,) + data.shape[2:])[pos]
 
 
 def mask_and_seq_lens(episode_len: int, max_seq_len: int):

@@ -1,4 +1,5 @@
-"""ArrayZeroPad: the same learner batch as RLlib's AddTimeDimToBatchAndZeroPad."""
+"""ArrayZeroPad and ArrayAddOneTs: the same learner batch as RLlib's
+AddTimeDimToBatchAndZeroPad and AddOneTsToEpisodesAndTruncate."""
 
 import copy
 
@@ -10,11 +11,12 @@ import tree
 from ray.rllib.connectors.common.add_time_dim_to_batch_and_zero_pad import (
     AddTimeDimToBatchAndZeroPad,
 )
-from ray.rllib.connectors.connector_pipeline_v2 import ConnectorPipelineV2
+from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate
 from ray.rllib.core.columns import Columns
 from ray.rllib.utils.postprocessing.zero_padding import create_mask_and_seq_lens
 from ray.rllib.utils.spaces.space_utils import BatchedNdArray
 
+from rllib_mappg.connectors.add_one_ts import ArrayAddOneTs
 from rllib_mappg.connectors.zero_pad import ArrayZeroPad, mask_and_seq_lens
 from tests.test_mappg import tiny
 
@@ -38,6 +40,14 @@ def assert_identical(a, b, path="batch"):
         assert a == b, path
 
 
+def episode_summary(episode):
+    agents = sorted(episode.agent_episodes.items())
+    return (episode.id_, len(episode), episode.is_terminated, episode.is_truncated, [
+        (aid, sa.id_, sa.multi_agent_episode_id, len(sa), sa.t, sa.is_terminated, sa.is_truncated,
+         np.asarray(sa.get_rewards()).tolist(), np.asarray(sa.get_actions()).tolist())
+        for aid, sa in agents])
+
+
 class _Module:
     """A stand-in RLModule: stateful, with a max_seq_len."""
 
@@ -53,8 +63,9 @@ class _Module:
 def test_learner_pipeline_gives_rllibs_batch(sampled_len):
     # Episodes from a real MAPPG runner (2 envs: finished and cut episodes, several
     # sample() calls, so chunks with lookback), through the learner's own pipeline
-    # (AddOneTs..., agent order, critic GAE) once with ArrayZeroPad and once with RLlib's
-    # piece in its place: every column of the final train batch identical.
+    # (agent order, critic GAE) once with ArrayAddOneTs and ArrayZeroPad and once with
+    # RLlib's pieces in their place: every column of the final train batch identical,
+    # and the episodes changed alike.
     algo = tiny(train_batch_size_per_learner=sampled_len).build_algo()
     try:
         learner = algo.learner_group._learner
@@ -62,15 +73,22 @@ def test_learner_pipeline_gives_rllibs_batch(sampled_len):
         assert any(type(c) is ArrayZeroPad for c in ours.connectors)
         assert not any(type(c) is AddTimeDimToBatchAndZeroPad for c in ours.connectors)
         stock = copy.deepcopy(ours)
-        stock.insert_before(ArrayZeroPad, AddTimeDimToBatchAndZeroPad(as_learner_connector=True))
-        stock.remove(ArrayZeroPad)
+        for piece, rllib_piece in ((ArrayZeroPad, AddTimeDimToBatchAndZeroPad(as_learner_connector=True)),
+                                   (ArrayAddOneTs, AddOneTsToEpisodesAndTruncate())):
+            stock.insert_before(piece, rllib_piece)
+            stock.remove(piece)
+        assert [type(c).__name__ for c in stock.connectors][:4] == [
+            "AddOneTsToEpisodesAndTruncate", "AddObservationsFromEpisodesToBatch",
+            "AddColumnsFromEpisodesToTrainBatch", "AddTimeDimToBatchAndZeroPad"]
         for _ in range(2):
             episodes = algo.env_runner.sample(num_timesteps=sampled_len, explore=True)
-            got = ours(rl_module=learner.module, batch={}, episodes=copy.deepcopy(episodes),
+            ours_eps, stock_eps = copy.deepcopy(episodes), copy.deepcopy(episodes)
+            got = ours(rl_module=learner.module, batch={}, episodes=ours_eps,
                        shared_data={}, metrics=None)
-            want = stock(rl_module=learner.module, batch={}, episodes=copy.deepcopy(episodes),
+            want = stock(rl_module=learner.module, batch={}, episodes=stock_eps,
                          shared_data={}, metrics=None)
             assert_identical(dict(got), dict(want))
+            assert [episode_summary(e) for e in ours_eps] == [episode_summary(e) for e in stock_eps]
             assert got["shared_policy"][Columns.OBS]["obs"].shape[1] == 10  # max_seq_len
     finally:
         algo.stop()
@@ -141,3 +159,25 @@ def test_env_to_module_use_is_rllibs_path():
     out = piece(rl_module=_Module(5), batch=copy.deepcopy(batch), episodes=[], shared_data=shared)
     assert shared == {"_added_single_ts_time_rank": True}
     tree.assert_same_structure(out, batch)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_episode_padding_and_unpadding_match_rllibs_functions(seed):
+    from ray.rllib.utils.postprocessing.zero_padding import (
+        split_and_zero_pad_n_episodes,
+        unpad_data_if_necessary,
+    )
+
+    from rllib_mappg.connectors.zero_pad import pad_episodes, unpad_episodes
+
+    rng = np.random.default_rng(seed)
+    lens = list(rng.integers(1, 27, size=int(rng.integers(1, 40))))
+    T = int(rng.integers(1, 12))
+    rows = rng.normal(size=sum(lens)).astype(np.float32)
+    padded = pad_episodes(rows, lens, T)
+    want = np.stack(split_and_zero_pad_n_episodes(rows, episode_lens=lens, max_seq_len=T), axis=0)
+    assert_identical(padded, want)
+    assert_identical(unpad_episodes(padded, lens), unpad_data_if_necessary(lens, want))
+    assert_identical(unpad_episodes(rows, lens), rows)  # 1-D data: as it is
+    wide = rng.normal(size=(sum(lens), 3))
+    assert np.array_equal(unpad_episodes(pad_episodes(wide, lens, T), lens), wide)
