@@ -3,11 +3,15 @@
 
 from __future__ import annotations
 
-from typing import Any, Dict, Sequence
+import logging
+from typing import Any, Dict, List, Sequence, Tuple
 
 from ray.rllib.env.env_runner_group import EnvRunnerGroup
+from ray.rllib.utils.metrics import NUM_ENV_STEPS_SAMPLED
 
 from rllib_mappg.envs import EnvOutputError
+
+logger = logging.getLogger(__name__)
 
 
 def raise_env_output_errors(episodes: Sequence[Any]) -> None:
@@ -20,6 +24,41 @@ def raise_env_output_errors(episodes: Sequence[Any]) -> None:
     for item in episodes:
         if isinstance(item, EnvOutputError):
             raise item
+
+
+def sample_env_steps(group: EnvRunnerGroup, max_env_steps: int,
+                     sample_timeout_s: float) -> Tuple[List[Any], List[Dict[str, Any]]]:
+    """Episodes and runner metrics of at least ``max_env_steps`` env steps.
+
+    RLlib's ``synchronous_parallel_sample`` (new stack, with metrics), but it stops
+    at the first EnvOutputError a remote runner hands back. RLlib's loop counts
+    that reply as 0 steps and samples again, and the failed runner then dies
+    stepping its broken episode: the error surfaced only after
+    ``sample_timeout_s`` (60 s by default) of restarts.
+    """
+    episodes: List[Any] = []
+    stats: List[Dict[str, Any]] = []
+    steps = 0
+    while steps < max_env_steps:
+        if group.num_remote_env_runners() <= 0:
+            runner = group.local_env_runner
+            replies = [(runner.sample(), runner.get_metrics())]
+        else:
+            replies = group.foreach_env_runner(lambda r: (r.sample(), r.get_metrics()),
+                                               local_env_runner=False,
+                                               timeout_seconds=sample_timeout_s)
+            if not replies or group.num_healthy_remote_env_runners() <= 0:
+                logger.warning(
+                    "No samples from the remote env runners (none answered within "
+                    "sample_timeout_s=%s s, or none is healthy); raise sample_timeout_s "
+                    "for slow envs.", sample_timeout_s)
+                break
+        for runner_episodes, runner_stats in replies:
+            raise_env_output_errors(runner_episodes)
+            episodes.extend(runner_episodes)
+            stats.append(runner_stats)
+            steps += int(runner_stats.get(NUM_ENV_STEPS_SAMPLED, 0))
+    return episodes, stats
 
 
 class LocalEvaluationMixin:

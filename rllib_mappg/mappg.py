@@ -19,7 +19,6 @@ from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
-from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import (
     ALL_MODULES,
@@ -31,7 +30,7 @@ from ray.rllib.utils.metrics import (
 
 from rllib_mappg.callbacks import TeamReturnCallback
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
-from rllib_mappg.algorithm_common import LocalEvaluationMixin, raise_env_output_errors
+from rllib_mappg.algorithm_common import LocalEvaluationMixin, sample_env_steps
 from rllib_mappg.multi_agent_config import (  # noqa: F401 (re-exported)
     CRITIC_MODULE_ID,
     SHARED_POLICY_ID,
@@ -395,14 +394,8 @@ class MAPPG(LocalEvaluationMixin, Algorithm):
     def training_step(self) -> None:
         cfg = self.config
         t0 = time.perf_counter()
-        episodes, env_runner_results = synchronous_parallel_sample(
-            worker_set=self.env_runner_group,
-            max_env_steps=cfg.total_train_batch_size,
-            sample_timeout_s=cfg.sample_timeout_s,
-            _uses_new_env_runners=True,
-            _return_metrics=True,
-        )
-        raise_env_output_errors(episodes)
+        episodes, env_runner_results = sample_env_steps(
+            self.env_runner_group, cfg.total_train_batch_size, cfg.sample_timeout_s)
         if not episodes:
             return
         self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)

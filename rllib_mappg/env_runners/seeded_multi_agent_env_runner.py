@@ -115,6 +115,9 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
             bad = env_output_error_in(e)
             if bad is None or self.worker_index == 0 or self.config.in_evaluation:
                 raise
+            # How many times this runner handed an error back (the driver should
+            # stop at the first: tests/envs/test_base.py).
+            self.env_output_errors_returned = getattr(self, "env_output_errors_returned", 0) + 1
             return [bad]
 
     @override(MultiAgentEnvRunner)

@@ -270,5 +270,12 @@ def test_bad_env_output_stops_training_with_its_message(num_env_runners, lean):
     try:
         with pytest.raises(Exception, match=r"\('obs'\) of agent 'a1' at episode step 3 "):
             algo.train()
+        if num_env_runners:
+            # Stopped at the runner's first reply: no runner died and was restarted
+            # on the way (that path waited for sample_timeout_s before the message).
+            group = algo.env_runner_group
+            assert group.num_remote_worker_restarts() == 0
+            assert group.foreach_env_runner(lambda r: r.env_output_errors_returned,
+                                            local_env_runner=False) == [1]
     finally:
         algo.stop()
