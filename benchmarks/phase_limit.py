@@ -117,20 +117,11 @@ def plain_aux_phase(learner, buffer, optims, kl_coeff: float) -> float:
     return time.perf_counter() - t0
 
 
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--repeats", type=int, default=3, help="aux cycles timed (3)")
-    parser.add_argument("--quick", action="store_true", help="tiny batch (numbers not meaningful)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads of the learner (1)")
-    parser.add_argument("--json", default="phase_limit.json", help="output file")
-    args = parser.parse_args(argv)
-    load_before = os.getloadavg()
-
-    import ray
+def measure(quick: bool = False, repeats: int = 3, threads: int = 1) -> Dict[str, Any]:
+    """Times both phases through RLlib and as plain torch loops (Ray must be running)."""
     import torch
 
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
-    algo = build(args.quick, args.threads)
+    algo = build(quick, threads)
     learner = algo.learner_group._learner  # the local learner (num_learners=0)
     cfg = algo.config
     captured: List[Dict[str, Any]] = []
@@ -147,7 +138,7 @@ def main(argv=None) -> None:
     rows: Dict[str, List[float]] = {"policy_rllib": [], "policy_plain": [], "connector": [],
                                     "aux_rllib": [], "aux_plain": []}
     try:
-        for cycle in range(args.repeats + 1):  # the first cycle warms up
+        for cycle in range(repeats + 1):  # the first cycle warms up
             for _ in range(cfg.aux_interval):
                 episodes = algo.env_runner.sample(num_timesteps=cfg.train_batch_size_per_learner)
                 captured.clear()
@@ -176,23 +167,53 @@ def main(argv=None) -> None:
                 rows["aux_plain"].append(aux_plain)
     finally:
         algo.stop()
+    return {"quick": quick, "repeats": repeats, "threads": threads,
+            "train_batch": cfg.train_batch_size_per_learner, "num_epochs": cfg.num_epochs,
+            "aux_interval": cfg.aux_interval, "seconds": rows,
+            "medians": {k: statistics.median(v) for k, v in rows.items()}}
+
+
+def table(result: Dict[str, Any]) -> str:
+    """Markdown: each phase through RLlib against its plain-torch limit."""
+    med = result["medians"]
+    less = med["policy_rllib"] - med["connector"]
+    return "\n".join([
+        f"MAPPG Spread-3 ({result['train_batch']} env steps x {result['num_epochs']} epochs per "
+        f"policy phase; aux phase on {result['aux_interval']} iterations), medians of "
+        f"{result['repeats']} cycles, {result['threads']} learner thread(s)",
+        "",
+        "| phase | through RLlib (s) | plain torch limit (s) | ratio |",
+        "|---|---:|---:|---:|",
+        f"| policy phase | {med['policy_rllib']:.3f} | {med['policy_plain']:.3f} | "
+        f"{med['policy_rllib'] / med['policy_plain']:.2f}x |",
+        f"| policy phase less the learner connector (GAE) | {less:.3f} | "
+        f"{med['policy_plain']:.3f} | {less / med['policy_plain']:.2f}x |",
+        f"| aux phase | {med['aux_rllib']:.3f} | {med['aux_plain']:.3f} | "
+        f"{med['aux_rllib'] / med['aux_plain']:.2f}x |",
+        "",
+        f"learner connector alone (episodes to the padded batch, GAE with the recurrent "
+        f"critic): {med['connector']:.3f} s",
+    ])
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeats", type=int, default=3, help="aux cycles timed (3)")
+    parser.add_argument("--quick", action="store_true", help="tiny batch (numbers not meaningful)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads of the learner (1)")
+    parser.add_argument("--json", default="phase_limit.json", help="output file")
+    args = parser.parse_args(argv)
+    load_before = os.getloadavg()
+
+    import ray
+
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        result = measure(args.quick, args.repeats, args.threads)
+    finally:
         ray.shutdown()
-    med = {k: statistics.median(v) for k, v in rows.items()}
-    print(f"MAPPG Spread-3 ({cfg.train_batch_size_per_learner} env steps x {cfg.num_epochs} "
-          f"epochs per policy phase; aux phase on {cfg.aux_interval} iterations), medians of "
-          f"{args.repeats} cycles, one core\n")
-    print("| phase | through RLlib (s) | plain torch limit (s) | ratio |")
-    print("|---|---:|---:|---:|")
-    print(f"| policy phase | {med['policy_rllib']:.3f} | {med['policy_plain']:.3f} | "
-          f"{med['policy_rllib'] / med['policy_plain']:.2f}x |")
-    print(f"| policy phase less the learner connector (GAE) | "
-          f"{med['policy_rllib'] - med['connector']:.3f} | {med['policy_plain']:.3f} | "
-          f"{(med['policy_rllib'] - med['connector']) / med['policy_plain']:.2f}x |")
-    print(f"| aux phase | {med['aux_rllib']:.3f} | {med['aux_plain']:.3f} | "
-          f"{med['aux_rllib'] / med['aux_plain']:.2f}x |")
-    print(f"\nlearner connector alone (GAE with the recurrent critic): {med['connector']:.3f} s")
-    write_json(args.json, {"quick": args.quick, "seconds": rows, "medians": med},
-               load_before=load_before)
+    print(table(result))
+    write_json(args.json, result, load_before=load_before)
 
 
 if __name__ == "__main__":

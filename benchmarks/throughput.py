@@ -21,6 +21,10 @@ Walker2d 2x3), on the same cores and in one run:
             Speaker-Listener and Reference. The "numpy MPE" envs of (a)-(e) are
             Spread with ``backend: numpy``, whose (a) steps the runner's vector env
             as the lean runner does;
+(g) limit - MAPPG's policy and aux phases on Spread-3 (mappg_spread.yaml) through
+            RLlib's Learner against the same losses and Adam steps as a plain torch
+            loop on the same batch (benchmarks/phase_limit.py), with the learner's
+            default thread count (torch_threads_per_learner "auto");
 
 (b) and (c) use the package defaults: ``num_env_runners`` remote runners x
 ``num_envs_per_env_runner`` envs, ``num_cpus_per_env_runner`` each. (a), (b) and
@@ -596,9 +600,9 @@ def tables(results: Dict[str, Any]) -> str:
     lines.append("Training (d), env steps per wall second over whole aux cycles; share of "
                  "wall time sampling / policy phase / aux phase")
     lines.append("")
-    lines.append("| env | batch | MAPPG (d) | (d)/(a) | MAPPG shares | MAPPO | MAPPO shares | "
+    lines.append("| env | batch | MAPPG (d) | (d)/(a) | MAPPG shares | MAPPO | MAPPO/(a) | MAPPO shares | "
                  "MAPPG/MAPPO wall |")
-    lines.append("|---|---:|---:|---:|---|---:|---|---:|")
+    lines.append("|---|---:|---:|---:|---|---:|---:|---|---:|")
     for name, r in envs.items():
         t = r.get("training")
         if not t:
@@ -611,7 +615,7 @@ def tables(results: Dict[str, Any]) -> str:
 
         lines.append(f"| {ENVS[name]['label']} | {t['train_batch']} | {_fmt(g['steps_per_s'])} | "
                      f"{g['steps_per_s'] / a:.0%} | {shares(g)} | {_fmt(o['steps_per_s'])} | "
-                     f"{shares(o)} | {t['mappg_over_mappo_wall']:.2f} |")
+                     f"{o['steps_per_s'] / a:.0%} | {shares(o)} | {t['mappg_over_mappo_wall']:.2f} |")
     if any(r.get("maddpg") for r in envs.values()):
         lines.append("")
         lines.append("MADDPG (e), tuned sizes: env steps per wall second, gradient updates "
@@ -641,6 +645,11 @@ def tables(results: Dict[str, Any]) -> str:
             r = v[label]
             lines.append(f"| {label} | {_fmt(r['mpe2'])} | {_fmt(r['vector_env'])} | "
                          f"{r['vector_env'] / r['mpe2']:.1f}x | {_fmt(r['world'])} | {r['world'] / r['mpe2']:.0f}x |")
+    if results.get("phase_limit"):
+        import phase_limit
+
+        lines.append("")
+        lines.append("(g) limit: " + phase_limit.table(results["phase_limit"]))
     lines.append("")
     lines.append("Peak RSS per process, MB")
     lines.append("")
@@ -665,7 +674,8 @@ def tables(results: Dict[str, Any]) -> str:
                  f"after {results['loadavg_after']}. Runners: "
                  f"{results['defaults']['num_env_runners']} x "
                  f"{results['defaults']['num_envs_per_env_runner']} envs, "
-                 f"{results['defaults']['num_cpus_per_env_runner']} CPU each. "
+                 f"{results['defaults']['num_cpus_per_env_runner']} CPU each; learner threads "
+                 f"{results['defaults'].get('learner_threads')}. "
                  f"Total {results['seconds']:.0f} s" + (" (--quick: not meaningful)" if results["args"]["quick"] else "") + ".")
     return "\n".join(lines)
 
@@ -684,6 +694,7 @@ def main(argv=None) -> int:
     p.add_argument("--cycles", type=int, default=None, help="aux cycles of training measured (2)")
     p.add_argument("--skip-training", action="store_true", help="only (a)-(c) (and (f))")
     p.add_argument("--skip-vector-mpe", action="store_true", help="leave out (f)")
+    p.add_argument("--skip-limit", action="store_true", help="leave out (g)")
     p.add_argument("--json", default="throughput.json", help="output file (throughput.json)")
     args = p.parse_args(argv)
     q = args.quick
@@ -714,6 +725,9 @@ def main(argv=None) -> int:
         "loadavg_before": _loadavg(),
         "envs": {},
     }
+    from rllib_mappg.multi_agent_config import learner_torch_threads
+
+    results["defaults"]["learner_threads"] = learner_torch_threads(defaults)
     ray.init(num_cpus=os.cpu_count() or 2, include_dashboard=False, log_to_driver=False,
              ignore_reinit_error=True)
     try:
@@ -741,6 +755,13 @@ def main(argv=None) -> int:
                     "mappg_over_mappo_wall": t["mappg_over_mappo_wall"],
                 })
             results["envs"][name] = entry
+        if not args.skip_limit:
+            import phase_limit
+
+            threads = results["defaults"]["learner_threads"] or 1
+            print(f"== (g) phase limit, {threads} learner thread(s)", flush=True)
+            results["phase_limit"] = phase_limit.measure(quick=q, repeats=1 if q else 3,
+                                                         threads=threads)
     finally:
         ray.shutdown()
     results["driver_rss_mb"] = _maxrss_mb()
