@@ -1,4 +1,4 @@
-"""Zero-padding of episodes into ``max_seq_len`` sequences, one array operation per column.
+"""Zero-padding of episodes into ``max_seq_len`` sequences with array copies.
 
 RLlib 2.61's ``AddTimeDimToBatchAndZeroPad`` pads every (episode, agent) item list
 of every column with ``split_and_zero_pad``, a Python loop over the items and
