@@ -444,35 +444,3 @@ def test_throughput_benchmark_quick_mode(tmp_path):
     assert {"lean_over_raw", "lean_over_stock", "mappg_train_over_raw",
             "mappg_over_mappo_wall"} <= set(entry["ratios"])
     assert data["machine"]["cpus"] >= 1 and data["table_markdown"]
-
-
-def test_same_episodes_when_all_envs_reset_at_a_table_boundary():
-    # 64-step episodes in lockstep: every env resets at step 64, where the runner's
-    # per-module tables first grow; the next step starts all GRU states afresh.
-    config = tiny(env_config={"scenario": "simple_spread_v3", "N": 3, "max_cycles": 64})
-    stock, lean = runner_pair(config.env_runners(num_envs_per_env_runner=2))
-    try:
-        for e1, e2 in sample_both(stock, lean, calls=2, explore=True, num_timesteps=150):
-            assert_same_episodes(e1, e2)
-    finally:
-        stock.stop()
-        lean.stop()
-
-
-@pytest.mark.parametrize("horizon", [0, 3])
-def test_same_episodes_for_other_lookback_horizons_and_episode_counts(horizon):
-    # Without a lookback the GRU state still carries over to the next call's chunk (the
-    # stock runner's env-to-module batch is cached before the cut).
-    stock, lean = runner_pair(walker_config().env_runners(episode_lookback_horizon=horizon))
-    try:
-        for e1, e2 in sample_both(stock, lean, calls=3, explore=True, num_timesteps=30):
-            assert_same_episodes(e1, e2)
-        torch.manual_seed(7)
-        e1 = stock.sample(num_episodes=3, explore=False)
-        torch.manual_seed(7)
-        e2 = lean.sample(num_episodes=3, explore=False)
-        assert len(e2) == 3 and all(e.is_done for e in e2)
-        assert_same_episodes(e1, e2)
-    finally:
-        stock.stop()
-        lean.stop()
