@@ -438,6 +438,10 @@ def test_throughput_benchmark_quick_mode(tmp_path):
     for key in ("raw", "stock", "lean"):
         assert entry["sampling"][key]["steps_per_s"] > 0
     assert entry["training"]["mappg"]["aux_phases"] >= 1
+    # (g): both phases timed through RLlib and as plain torch loops.
+    assert "(g) limit" in proc.stdout
+    assert all(data["phase_limit"]["medians"][k] > 0 for k in (
+        "policy_rllib", "policy_plain", "aux_rllib", "aux_plain", "connector"))
     assert entry["training"]["mappo"]["aux_phases"] == 0
     assert entry["maddpg"]["steps_per_s"] > 0 and entry["maddpg"]["updates_per_s"] > 0
     assert "MADDPG (e)" in proc.stdout
