@@ -49,7 +49,8 @@ class ArrayAddOneTs(AddOneTsToEpisodesAndTruncate):
             self.add_n_batch_items(batch, Columns.LOSS_MASK, mask, n + 1, sa_episode)
             for column, at_end in ends.items():
                 flags = np.zeros(n + 1, dtype=bool)
-                flags[n - 1] = bool(at_end) if n > 0 else False
+                if n:
+                    flags[n - 1] = at_end
                 self.add_n_batch_items(batch, column, flags, n + 1, sa_episode)
         shared_data["_added_loss_mask_for_valid_episode_ts"] = True
         return batch

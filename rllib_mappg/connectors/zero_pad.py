@@ -52,6 +52,13 @@ def _unflatten(template: Any, leaves: List[Any]) -> Any:
     return tree.unflatten_as(template, leaves)
 
 
+def _stack_steps(values: List[Any]) -> np.ndarray:
+    # One value per time step (e.g. AddOneTsToEpisodesAndTruncate's flags), in the
+    # dtype RLlib's stacking gives: the first value's if it is an array, else numpy's.
+    first = values[0]
+    return np.array(values, dtype=first.dtype if isinstance(first, np.ndarray) else None)
+
+
 def _leaf_rows(items: List[Any]) -> Optional[List[np.ndarray]]:
     """Per leaf, all items' rows as one array (time on axis 0); None if irregular."""
     first = items[0]
@@ -64,9 +71,7 @@ def _leaf_rows(items: List[Any]) -> Optional[List[np.ndarray]]:
             return None
         if any(isinstance(x, (BatchedNdArray, dict, tuple, list)) for x in items):
             return None
-        # One item per time step (e.g. AddOneTsToEpisodesAndTruncate's flag lists);
-        # the dtype RLlib's stacking gives: the first array's, or numpy's for scalars.
-        return [np.array(items, dtype=first.dtype if isinstance(first, np.ndarray) else None)]
+        return [_stack_steps(items)]
     leaves = [_flatten(it) for it in items]
     width = len(leaves[0])
     if any(len(lv) != width for lv in leaves):
@@ -80,24 +85,14 @@ def _leaf_rows(items: List[Any]) -> Optional[List[np.ndarray]]:
         return [np.concatenate([lv[j] for lv in leaves], axis=0) for j in range(width)]
     if any(batched) or any(isinstance(x, BatchedNdArray) for lv in leaves for x in lv):
         return None
-    # One item per time step (e.g. AddOneTsToEpisodesAndTruncate's flag lists):
-    # np.array gives the dtype RLlib's stacking gives (bool, int64, float64, ...).
-    return [np.array([lv[j] for lv in leaves]) for j in range(width)]
-
-
-def _chunks(rows: np.ndarray, max_seq_len: int) -> np.ndarray:
-    """``rows`` [L, ...] cut into [ceil(L / T), T, ...], the last chunk zero-padded."""
-    n = math.ceil(len(rows) / max_seq_len)
-    out = np.zeros((n * max_seq_len,) + rows.shape[1:], dtype=rows.dtype)
-    out[: len(rows)] = rows
-    return out.reshape((n, max_seq_len) + rows.shape[1:])
+    return [_stack_steps([lv[j] for lv in leaves]) for j in range(width)]
 
 
 def _pad_items(items: List[Any], max_seq_len: int) -> List[Any]:
     rows = _leaf_rows(items) if items else None
     if rows is None:
         return split_and_zero_pad(items, max_seq_len=max_seq_len)
-    chunked = [_chunks(r, max_seq_len) for r in rows]
+    chunked = [pad_episodes(r, (len(r),), max_seq_len) for r in rows]
     first = items[0]
     if not isinstance(first, (dict, tuple, list)):
         return list(chunked[0])
@@ -119,7 +114,11 @@ def pad_episodes(rows: np.ndarray, episode_lens: Sequence[int], max_seq_len: int
     The same as stacking RLlib's ``split_and_zero_pad_n_episodes``, in one scatter.
     """
     rows = np.asarray(rows)
-    pos, n_chunks = _row_positions(episode_lens, max_seq_len)
+    # One episode (the padding piece's case, thousands of calls): a slice, no index.
+    if len(episode_lens) == 1:
+        pos, n_chunks = slice(0, len(rows)), -(-len(rows) // max_seq_len)
+    else:
+        pos, n_chunks = _row_positions(episode_lens, max_seq_len)
     out = np.zeros((n_chunks * max_seq_len,) + rows.shape[1:], dtype=rows.dtype)
     out[pos] = rows
     return out.reshape((n_chunks, max_seq_len) + rows.shape[1:])
