@@ -1,9 +1,10 @@
 """cProfile of MAPPG's learner connector pipeline on one Spread-3 iteration.
 
 The pipeline turns an iteration's episodes into the padded train batch (RLlib's
-default learner pieces, the package's agent order, AddOneTsToEpisodesAndTruncate,
-the recurrent critic's pass and GAE in CentralisedCriticGAE); benchmarks/phase_limit.py
-shows it is the policy phase's main distance from its plain-torch limit. Prints the
+default learner pieces with the package's ArrayAddOneTs and ArrayZeroPad in place of
+RLlib's bootstrap-step and padding pieces, the package's agent order, the recurrent
+critic's pass and GAE in CentralisedCriticGAE); benchmarks/phase_limit.py shows it is
+the policy phase's main distance from its plain-torch limit. Prints the
 top functions by cumulative time over 3 calls (after one warm-up call).
 
 Usage (repository root, package virtualenv, quiet cores)::
