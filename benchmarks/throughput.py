@@ -63,6 +63,8 @@ from typing import Any, Dict, List
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 
+import phase_limit  # noqa: E402  (benchmarks/, the script's own folder)
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 ENVS: Dict[str, Dict[str, Any]] = {
@@ -646,8 +648,6 @@ def tables(results: Dict[str, Any]) -> str:
             lines.append(f"| {label} | {_fmt(r['mpe2'])} | {_fmt(r['vector_env'])} | "
                          f"{r['vector_env'] / r['mpe2']:.1f}x | {_fmt(r['world'])} | {r['world'] / r['mpe2']:.0f}x |")
     if results.get("phase_limit"):
-        import phase_limit
-
         lines.append("")
         lines.append("(g) limit: " + phase_limit.table(results["phase_limit"]))
     lines.append("")
@@ -756,8 +756,6 @@ def main(argv=None) -> int:
                 })
             results["envs"][name] = entry
         if not args.skip_limit:
-            import phase_limit
-
             threads = results["defaults"]["learner_threads"] or 1
             print(f"== (g) phase limit, {threads} learner thread(s)", flush=True)
             results["phase_limit"] = phase_limit.measure(quick=q, repeats=1 if q else 3,

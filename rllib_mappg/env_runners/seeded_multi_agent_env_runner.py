@@ -50,6 +50,9 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
     def __init__(self, config, **kwargs):
         super().__init__(config=config, **kwargs)
         self._sub_env_seeder = make_seeder(self)
+        # How many times this runner handed an EnvOutputError back (the driver
+        # should stop at the first: tests/envs/test_base.py).
+        self.env_output_errors_returned = 0
         insert_agent_order(self._env_to_module)
 
     @override(MultiAgentEnvRunner)
@@ -115,9 +118,7 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
             bad = env_output_error_in(e)
             if bad is None or self.worker_index == 0 or self.config.in_evaluation:
                 raise
-            # How many times this runner handed an error back (the driver should
-            # stop at the first: tests/envs/test_base.py).
-            self.env_output_errors_returned = getattr(self, "env_output_errors_returned", 0) + 1
+            self.env_output_errors_returned += 1
             return [bad]
 
     @override(MultiAgentEnvRunner)
