@@ -5,8 +5,11 @@ Usage (repository root):
     python results/parity/seed_scores.py results/parity/study_sepadam:MAPPG results/parity/study_rcritic:MAPPO
     python results/parity/seed_scores.py --at 100000 250000 500000 \
         results/maddpg/walker_parity:MADDPG:walker2d_2x3 results/parity/study:MAPPO:walker2d_2x3
+    python results/parity/seed_scores.py --csv results/parity/aux2/spread3_team_return_by_iteration.csv \
+        results/parity/study_aux2:MAPPG
 Each argument is <study root>:<algorithm>[:<task>] (task default spread_3); finished
-trials only. With --at, each study's scores are its means around the last of those
+trials only. --csv FILE also writes the first study's per-iteration team returns
+(env steps, one column per seed). With --at, each study's scores are its means around the last of those
 points (for runs longer than the comparison).
 """
 
@@ -26,11 +29,17 @@ def around(history, p, k=4):
     return statistics.mean(rets[max(0, i - k):i + k + 1])
 
 
-def scores(spec: str, at=None):
+def histories_of(spec: str):
+    """seed -> (env steps, team returns) of <study root>:<algorithm>[:<task>]."""
     root, algo, *task = spec.split(":")
     task = task[0] if task else "spread_3"
-    tasks = collect(Path(root), metric="train", finished_only=True)
-    histories = next(iter(tasks.values()))[task][algo]
+    # A study root can hold several studies (e.g. parity_mpe and parity_mamujoco).
+    studies = collect(Path(root), metric="train", finished_only=True).values()
+    return next(tasks[task][algo] for tasks in studies if task in tasks)
+
+
+def scores(spec: str, at=None):
+    histories = histories_of(spec)
     if at:
         for p in at:
             vals = [around(h, p) for h in histories.values()]
@@ -39,8 +48,21 @@ def scores(spec: str, at=None):
     return {seed: last_k_mean(h[1]) for seed, h in sorted(histories.items())}
 
 
+def write_csv(path: str, spec: str) -> None:
+    histories = histories_of(spec)
+    seeds = sorted(histories)
+    rows = zip(histories[seeds[0]][0], *(histories[s][1] for s in seeds))
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(",".join(["env_steps"] + [f"seed_{s}" for s in seeds]) + "\n")
+        f.writelines(",".join(str(v) for v in row) + "\n" for row in rows)
+
+
 def main(argv):
     at = None
+    if argv and argv[0] == "--csv":
+        write_csv(argv[1], argv[2])
+        argv = argv[2:]
     if argv and argv[0] == "--at":
         argv = argv[1:]
         at = []
