@@ -444,3 +444,30 @@ def test_throughput_benchmark_quick_mode(tmp_path):
     assert {"lean_over_raw", "lean_over_stock", "mappg_train_over_raw",
             "mappg_over_mappo_wall"} <= set(entry["ratios"])
     assert data["machine"]["cpus"] >= 1 and data["table_markdown"]
+
+
+
+@pytest.mark.parametrize("make_config", [
+    # 64-step episodes in lockstep: every env resets at step 64, where the runner's
+    # per-module tables first grow; the next step starts all GRU states afresh.
+    lambda: tiny(env_config={"scenario": "simple_spread_v3", "N": 3, "max_cycles": 64}).env_runners(
+        num_envs_per_env_runner=2),
+    # Without a lookback the GRU state still carries over into the next call's chunk
+    # (the stock runner's env-to-module batch is cached before the cut).
+    lambda: walker_config().env_runners(episode_lookback_horizon=0),
+    lambda: walker_config().env_runners(episode_lookback_horizon=3),
+], ids=["table-boundary", "walker-lookback-0", "walker-lookback-3"])
+def test_same_episodes_at_table_boundaries_other_lookbacks_and_episode_counts(make_config):
+    stock, lean = runner_pair(make_config())
+    try:
+        for e1, e2 in sample_both(stock, lean, calls=2, explore=True, num_timesteps=150):
+            assert_same_episodes(e1, e2)
+        torch.manual_seed(7)
+        e1 = stock.sample(num_episodes=3, explore=False)
+        torch.manual_seed(7)
+        e2 = lean.sample(num_episodes=3, explore=False)
+        assert len(e2) == 3 and all(e.is_done for e in e2)
+        assert_same_episodes(e1, e2)
+    finally:
+        stock.stop()
+        lean.stop()
