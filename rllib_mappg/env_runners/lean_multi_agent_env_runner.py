@@ -38,6 +38,8 @@ from ray.rllib.env.env_errors import StepFailedRecreateEnvError
 from ray.rllib.env.env_runner import NUM_ENV_STEP_FAILURES_LIFETIME
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
+from ray.rllib.env.single_agent_episode import SingleAgentEpisode
+from ray.rllib.env.utils.infinite_lookback_buffer import InfiniteLookbackBuffer
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.framework import try_import_torch
 from ray.rllib.utils.metrics import (
@@ -45,7 +47,7 @@ from ray.rllib.utils.metrics import (
     NUM_ENV_STEPS_SAMPLED_LIFETIME, NUM_EPISODES, NUM_EPISODES_LIFETIME, NUM_MODULE_STEPS_SAMPLED,
     NUM_MODULE_STEPS_SAMPLED_LIFETIME, RLMODULE_INFERENCE_TIMER, WEIGHTS_SEQ_NO)
 from ray.rllib.utils.numpy import convert_to_numpy
-from ray.rllib.utils.spaces.space_utils import clip_action, get_base_struct_from_space, unsquash_action
+from ray.rllib.utils.spaces.space_utils import batch, clip_action, get_base_struct_from_space, unsquash_action
 from ray.rllib.utils.torch_utils import convert_to_torch_tensor
 
 from rllib_mappg.connectors.agent_order import agent_order
@@ -110,10 +112,14 @@ class _Table:
         for buf, x in zip(entry[1], leaves):
             buf[row, idx] = x
 
-    def items(self, col: str, rows: slice, column: int) -> List[Any]:
-        """One struct of views per row of one sub-env agent's column."""
+    def column(self, col: str, rows: slice, column: int, lookback: int) -> InfiniteLookbackBuffer:
+        """One sub-env agent's rows as a finalized buffer (a copy: the rows are reused)."""
         template, bufs = self.cols[col]
-        return _per_row(template, [buf[rows, column] for buf in bufs])
+        buffer = InfiniteLookbackBuffer(data=_unflatten(template, [buf[rows, column].copy() for buf in bufs]))
+        # The constructor clamps `lookback` to len(data), which for a dict of arrays
+        # is its number of keys, not of steps.
+        buffer.lookback = lookback
+        return buffer
 
     def shift(self, offset: int, end: int) -> None:
         """Moves rows [offset, end) to the front."""
@@ -443,40 +449,55 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
             env_actions[i][a] = fn(act, self._act_structs[a]) if per_row else act
 
     def _build_chunk(self, i: int, final: bool) -> MultiAgentEpisode:
-        """The slot's chunk as one numpy'ed ``MultiAgentEpisode``; after an ongoing one
-        (``final=False``) the slot continues the episode."""
+        """The slot's chunk as a numpy'ed ``MultiAgentEpisode``; after an ongoing one
+        (``final=False``) the slot continues the episode.
+
+        Each agent's ``SingleAgentEpisode`` is built by its constructor from finalized
+        buffers of the table's columns and put into an empty ``MultiAgentEpisode``:
+        the same episode as ``MultiAgentEpisode(...)`` from per-step dicts followed by
+        ``to_numpy()``, at a quarter of the cost (that path regroups every step's dicts
+        per agent in Python and then stacks them again)."""
         slot = self._slots[i]
-        t, lookback, row0 = slot.t, slot.lookback, slot.row0
+        t, lookback, row0, start = slot.t, slot.lookback, slot.row0, slot.env_t_started
         steps, obs_rows = slice(row0, row0 + t), slice(row0, row0 + t + 1)
-        obs, actions, extras = {}, {}, {}
+        terms, truncs = slot.flags if final else ({}, {})
+        modules = {a: mid for mid, aids, _ in slot.groups for a in aids}
+        episode = MultiAgentEpisode(
+            id_=slot.shell.id_, observation_space=slot.shell.observation_space,
+            action_space=slot.shell.action_space, terminateds=terms.get("__all__", False),
+            truncateds=truncs.get("__all__", False), len_lookback_buffer=lookback,
+            env_t_started=start, agent_t_started={a: start for a in slot.order},
+            agent_module_ids=modules, agent_to_module_mapping_fn=self.config.policy_mapping_fn)
+        # The constructor counts env steps from its rewards (none here).
+        episode.env_t = start + t - lookback
+        sa_ids = slot.sa_ids or {}
         for mid, aids, cols in slot.groups:
             table = self._tables[mid]
             # The pending observation was never batched: copy it in.
             table.put(Columns.OBS, row0 + t, cols, slot.obs[aids[0]], _stack([slot.obs[a] for a in aids]))
             names = [c for c in table.cols if c not in (Columns.OBS, Columns.ACTIONS)]
             for a, c in zip(aids, cols):
-                obs[a] = table.items(Columns.OBS, obs_rows, c)
-                actions[a] = table.items(Columns.ACTIONS, steps, c)
+                extras = {x: table.column(x, steps, c, lookback) for x in names}
                 if names:  # as the stock runner: the weights version with the module outputs
-                    values = [table.items(x, steps, c) for x in names] + [slot.seq_nos]
-                    extras[a] = [dict(zip(names + [WEIGHTS_SEQ_NO], v)) for v in zip(*values)]
-
-        def per_step(data: Dict[Any, List]) -> Optional[List[Dict]]:
-            return [dict(zip(slot.order, v)) for v in zip(*(data[a] for a in slot.order))] if data else None
-
-        terms, truncs = slot.flags if final else (False, False)
-        episode = MultiAgentEpisode(
-            id_=slot.shell.id_, observations=per_step(obs), actions=per_step(actions),
-            rewards=slot.rewards, infos=slot.infos, extra_model_outputs=per_step(extras),
-            observation_space=slot.shell.observation_space, action_space=slot.shell.action_space,
-            terminateds=terms, truncateds=truncs, len_lookback_buffer=lookback,
-            env_t_started=slot.env_t_started, agent_t_started={a: slot.env_t_started for a in slot.order},
-            agent_episode_ids=slot.sa_ids, agent_module_ids={a: m for m, aids, _ in slot.groups for a in aids},
-            agent_to_module_mapping_fn=self.config.policy_mapping_fn)
+                    extras[WEIGHTS_SEQ_NO] = InfiniteLookbackBuffer(batch(slot.seq_nos), lookback)
+                episode.agent_episodes[a] = SingleAgentEpisode(
+                    id_=sa_ids.get(a), agent_id=a, module_id=mid, multi_agent_episode_id=episode.id_,
+                    observations=table.column(Columns.OBS, obs_rows, c, lookback),
+                    observation_space=episode.observation_space.get(a),
+                    infos=InfiniteLookbackBuffer([inf.get(a, {}) for inf in slot.infos], lookback),
+                    actions=table.column(Columns.ACTIONS, steps, c, lookback),
+                    action_space=episode.action_space.get(a),
+                    # An array, not a buffer: the constructor adds the rewards' space.
+                    rewards=batch([r[a] for r in slot.rewards]),
+                    extra_model_outputs=extras or None, terminated=bool(terms.get(a)),
+                    truncated=bool(truncs.get(a)), t_started=start, len_lookback_buffer=lookback)
+                episode.env_t_to_agent_t[a] = InfiniteLookbackBuffer(
+                    list(range(start - lookback, start - lookback + t + 1)), lookback)
+        # In the env's agent order, as the stock runner's episodes.
+        episode.agent_episodes = {a: episode.agent_episodes[a] for a in slot.order}
         episode.custom_data.update(slot.custom_data)
         if final:
             self._episode_callback("on_episode_end", i, episode)
-        episode.to_numpy()  # copies the views into the tables before those rows are reused
         if not final:  # continue as the stock runner's episode.cut(episode_lookback_horizon)
             keep = min(int(self.config.episode_lookback_horizon), t)
             slot.rewards, slot.infos = slot.rewards[t - keep:], slot.infos[t - keep:]
