@@ -14,7 +14,7 @@ Same seeds, weights and torch RNG give the episodes and metrics of
 ``SeededMultiAgentEnvRunner`` (tests/env_runners).
 
 The stock loop takes over (logged once) for custom or disabled default connectors,
-``on_episode_step`` callbacks, frameworks other than torch and vector envs without
+``episodes_to_numpy=False``, ``on_episode_step`` callbacks, frameworks other than torch and vector envs without
 sub-envs. Envs must be simultaneous-move (every agent acts at every step until ``__all__``).
 ``episode_duration_sec_mean`` reads 0.0: an episode's timers can only be set privately.
 """
@@ -178,6 +178,8 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
                 return f"a custom {side.replace('_', '-')} connector is configured"
             if not getattr(cfg, f"add_default_connectors_to_{side}_pipeline"):
                 return f"add_default_connectors_to_{side}_pipeline is False"
+        if not cfg.episodes_to_numpy:
+            return "episodes_to_numpy is False (this runner returns numpy'ed episodes only)"
         if self._callback_implemented("on_episode_step"):
             return "a callback implements on_episode_step (it needs per-step episodes)"
         if self.env is not None and not hasattr(self.env, "envs"):

@@ -333,6 +333,16 @@ def test_episode_callbacks_and_the_stock_fallback():
         assert _StepCallback.steps >= 30
     finally:
         fallback.stop()
+    # Episodes kept as lists: only the stock loop returns them.
+    config = spread_config().env_runners(episodes_to_numpy=False)
+    config.validate()
+    fallback = LeanMultiAgentEnvRunner(config=config, worker_index=0)
+    try:
+        assert "episodes_to_numpy" in fallback._lean_reason
+        episodes = fallback.sample(num_timesteps=30)
+        assert episodes and not any(e.is_numpy for e in episodes)
+    finally:
+        fallback.stop()
 
 
 def test_config_switches_runner_and_training_matches_stock():
