@@ -337,6 +337,9 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
 
     def _is_done(self, i: int, slot: _Slot, terms: Dict, truncs: Dict) -> bool:
         agents = slot.order
+        # Most steps end nothing: one C-level pass over the flags each.
+        if not (any(terms.values()) or any(truncs.values())) and len(slot.obs) == len(agents):
+            return False
         term, trunc = bool(terms.get("__all__")), bool(truncs.get("__all__"))
         flagged = [] if term or trunc else [a for a in agents if terms.get(a) or truncs.get(a)]
         if len(slot.obs) != len(agents) or 0 < len(flagged) < len(agents):
