@@ -105,7 +105,9 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         use_aux_phase (True): False gives plain MAPPO from the same code.
         aux_interval (4): K_aux, run the aux phase every K_aux training iterations
             on all policy-phase data gathered since the previous aux phase.
-        aux_epochs (4): m, passes over that data for the actors' aux loss.
+        aux_epochs (2): m, passes over that data for the actors' aux loss. One
+            pass over K_aux=4 iterations' data costs about 4 policy-phase epochs;
+            2 passes learned as 4 did (results/parity/README.md, section 2d).
         aux_minibatch_size (None = the policy phase's minibatch): aux minibatch
             size in timesteps of each module's batch, the unit of RLlib's
             ``minibatch_size`` (per module: a shared MPE actor's batch holds
@@ -169,7 +171,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         # Auxiliary phase.
         self.use_aux_phase = True
         self.aux_interval = 4
-        self.aux_epochs = 4
+        self.aux_epochs = 2
         self.aux_minibatch_size = None
         self.aux_critic_epochs = 2
         self.aux_kl = "mirror_descent"

@@ -13,8 +13,9 @@
 # critic's two 64-wide layers). Chosen by the ablations in results/parity/ (network +
 # time-limit rule together matched the official curve to 500k; the recurrent critic
 # then gained 3-4 at 250k-750k over the MLP critic).
-# Aux-phase values: the paper gives none; K_aux and m follow PPG's structure (E_aux 6,
-# beta_clone 1.0) scaled to MAPPO's shorter policy phases; t_k 1 -> 0.1 (paper IV.C:
+# Aux-phase values: the paper gives none; K_aux follows PPG's structure (beta_clone 1.0)
+# scaled to MAPPO's shorter policy phases; m = 2 aux epochs (4 learned the same at 1M
+# and cost 2x the aux time: results/parity/README.md, section 2d); t_k 1 -> 0.1 (paper IV.C:
 # "slowly decreases from 1 to near 0") over the whole budget. The actors' aux steps
 # use an Adam of their own (PPG's arrangement): through the policy phase's Adam they
 # slowed learning (results/parity/README.md, "Why MAPPG trailed MAPPO").

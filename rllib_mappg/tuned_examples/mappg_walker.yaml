@@ -10,7 +10,7 @@
 # Kept from the paper instead of HARL: one actor per agent (V.C; HARL shares), and the
 # actor MLP 2x64 + GRU (footnote 1; HARL: MLP [128,128,128], no RNN).
 # Aux phase: as mappg_spread.yaml (own Adam for the actors' aux steps: measured on
-# Spread-3 only), t_k annealed over the 10M budget.
+# Spread-3 only; m = 2 aux epochs, measured on both), t_k annealed over the 10M budget.
 mappg-walker2d-2x3:
   run: MAPPG
   env: mamujoco
