@@ -8,6 +8,9 @@ points measured on the same machine (README "Results"), then prints the table of
 means at those points.
 
     python benchmarks/parity_figure.py results/parity --out results/parity/spread3_vs_official.png
+
+``--take MAPPG=results/parity/study_aux2`` draws that algorithm's curve from another
+results root (a later study of one algorithm beside the first root's others).
 """
 
 from __future__ import annotations
@@ -41,8 +44,15 @@ def main() -> None:
                         help="Another results root whose MAPPO curve is drawn dashed "
                              "(e.g. the study of an earlier default)")
     parser.add_argument("--previous-label", default="MAPPO, previous default")
+    parser.add_argument("--take", action="append", default=[], metavar="ALGO=ROOT",
+                        help="Draw ALGO from the results root ROOT instead (repeatable)")
     args = parser.parse_args()
     cells = collect(args.results, metric="train", finished_only=True)[args.study]["spread_3"]
+    for spec in args.take:
+        algo, _, root = spec.partition("=")
+        if not root:
+            parser.error(f"--take wants ALGO=ROOT, got {spec!r}")
+        cells[algo] = collect(Path(root), metric="train", finished_only=True)[args.study]["spread_3"][algo]
 
     import matplotlib
 

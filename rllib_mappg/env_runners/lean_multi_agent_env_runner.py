@@ -476,6 +476,7 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
         # The constructor counts env steps from its rewards (none here).
         episode.env_t = start + t - lookback
         sa_ids = slot.sa_ids or {}
+        seq_nos = batch(slot.seq_nos)  # the same for all agents: stacked once
         for mid, aids, cols in slot.groups:
             table = self._tables[mid]
             # The pending observation was never batched: copy it in.
@@ -484,7 +485,7 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
             for a, c in zip(aids, cols):
                 extras = {x: table.column(x, steps, c, lookback) for x in names}
                 if names:  # as the stock runner: the weights version with the module outputs
-                    extras[WEIGHTS_SEQ_NO] = InfiniteLookbackBuffer(batch(slot.seq_nos), lookback)
+                    extras[WEIGHTS_SEQ_NO] = InfiniteLookbackBuffer(seq_nos.copy(), lookback)
                 episode.agent_episodes[a] = SingleAgentEpisode(
                     id_=sa_ids.get(a), agent_id=a, module_id=mid, multi_agent_episode_id=episode.id_,
                     observations=table.column(Columns.OBS, obs_rows, c, lookback),
