@@ -8,14 +8,15 @@ all observations). This runner resets or steps all sub-envs in lockstep (with on
 resets, an action dict steps; an env that finished resets in the next step and sits out
 its forward pass, as with the vector env's auto-reset), runs one forward pass per RLModule
 over the acting agents of all envs and writes the data into one numpy table per module,
-in which each env owns fixed columns. Each episode chunk is built once with the
-``MultiAgentEpisode`` constructor and numpy'ed, continuations as ``cut()`` makes them.
+in which each env owns fixed columns. Each episode chunk is built once, on public APIs:
+every agent's ``SingleAgentEpisode`` by its constructor from copies of its columns
+(numpy already), in an empty ``MultiAgentEpisode``; continuations as ``cut()`` makes them.
 Same seeds, weights and torch RNG give the episodes and metrics of
 ``SeededMultiAgentEnvRunner`` (tests/env_runners).
 
 The stock loop takes over (logged once) for custom or disabled default connectors,
-``episodes_to_numpy=False``, ``on_episode_step`` callbacks, frameworks other than torch and vector envs without
-sub-envs. Envs must be simultaneous-move (every agent acts at every step until ``__all__``).
+``episodes_to_numpy=False``, ``on_episode_step`` callbacks, frameworks other than torch
+and vector envs without sub-envs. Envs must be simultaneous-move (every agent acts at every step until ``__all__``).
 ``episode_duration_sec_mean`` reads 0.0: an episode's timers can only be set privately.
 """
 
@@ -460,8 +461,8 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
         Each agent's ``SingleAgentEpisode`` is built by its constructor from finalized
         buffers of the table's columns and put into an empty ``MultiAgentEpisode``:
         the same episode as ``MultiAgentEpisode(...)`` from per-step dicts followed by
-        ``to_numpy()``, at a quarter of the cost (that path regroups every step's dicts
-        per agent in Python and then stacks them again)."""
+        ``to_numpy()``, without that path's cost (it regroups every step's dicts per agent
+        in Python and stacks them again: 10-14% of this runner's sampling rate)."""
         slot = self._slots[i]
         t, lookback, row0, start = slot.t, slot.lookback, slot.row0, slot.env_t_started
         steps, obs_rows = slice(row0, row0 + t), slice(row0, row0 + t + 1)
