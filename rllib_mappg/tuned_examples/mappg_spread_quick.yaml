@@ -28,7 +28,7 @@ mappg-spread-3-quick:
     minibatch_size: null
     use_aux_phase: true
     aux_interval: 4
-    aux_epochs: 4
+    aux_epochs: 2
     aux_critic_epochs: 2
     aux_optimizer: separate
     md_t_start: 1.0

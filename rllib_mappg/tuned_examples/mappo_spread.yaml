@@ -53,7 +53,7 @@ mappo-spread-3:
       critic_gru_hidden: 64
     use_aux_phase: false
     aux_interval: 4
-    aux_epochs: 4
+    aux_epochs: 2
     aux_critic_epochs: 2
     aux_optimizer: separate
     aux_kl: mirror_descent

@@ -45,7 +45,7 @@ mappo-walker2d-2x3:
       orthogonal_init: true
     use_aux_phase: false
     aux_interval: 4
-    aux_epochs: 4
+    aux_epochs: 2
     aux_critic_epochs: 2
     aux_optimizer: separate
     aux_kl: mirror_descent

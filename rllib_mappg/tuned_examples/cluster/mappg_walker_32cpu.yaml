@@ -48,7 +48,7 @@ mappg-walker2d-2x3-32cpu:
       orthogonal_init: true
     use_aux_phase: true
     aux_interval: 4
-    aux_epochs: 4
+    aux_epochs: 2
     aux_critic_epochs: 2
     aux_optimizer: separate
     aux_kl: mirror_descent
