@@ -16,8 +16,9 @@ Same seeds, weights and torch RNG give the episodes and metrics of
 
 The stock loop takes over (logged once) for custom or disabled default connectors,
 ``episodes_to_numpy=False``, ``on_episode_step`` callbacks, frameworks other than torch
-and vector envs without sub-envs. Envs must be simultaneous-move (every agent acts at every step until ``__all__``).
-``episode_duration_sec_mean`` reads 0.0: an episode's timers can only be set privately.
+and vector envs without sub-envs. Envs must be simultaneous-move (every agent acts at
+every step until ``__all__``). ``episode_duration_sec_mean`` reads 0.0: an episode's
+timers can only be set privately.
 """
 
 from __future__ import annotations
