@@ -35,6 +35,11 @@ OFFICIAL = {
 }
 
 
+def spread3_cells(root: Path, study: str):
+    """algorithm -> seed -> (env steps, training team returns) of Spread-3 under ``root``."""
+    return collect(root, metric="train", finished_only=True)[study]["spread_3"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("results", type=Path)
@@ -47,12 +52,12 @@ def main() -> None:
     parser.add_argument("--take", action="append", default=[], metavar="ALGO=ROOT",
                         help="Draw ALGO from the results root ROOT instead (repeatable)")
     args = parser.parse_args()
-    cells = collect(args.results, metric="train", finished_only=True)[args.study]["spread_3"]
+    cells = spread3_cells(args.results, args.study)
     for spec in args.take:
         algo, _, root = spec.partition("=")
         if not root:
             parser.error(f"--take wants ALGO=ROOT, got {spec!r}")
-        cells[algo] = collect(Path(root), metric="train", finished_only=True)[args.study]["spread_3"][algo]
+        cells[algo] = spread3_cells(Path(root), args.study)[algo]
 
     import matplotlib
 
@@ -74,7 +79,7 @@ def main() -> None:
             i = int(np.argmin(np.abs(np.asarray(steps) - point)))
             table.setdefault(point, {})[algo] = float(mean[max(0, i - 4): i + 5].mean())
     if args.previous is not None:
-        prev = collect(args.previous, metric="train", finished_only=True)[args.study]["spread_3"]["MAPPO"]
+        prev = spread3_cells(args.previous, args.study)["MAPPO"]
         steps, curves = align([h for _, h in sorted(prev.items())])
         ax.plot(steps, curves.mean(axis=0), "--", color="grey",
                 label=f"{args.previous_label} (n={curves.shape[0]})")

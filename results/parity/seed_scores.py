@@ -8,9 +8,11 @@ Usage (repository root):
     python results/parity/seed_scores.py --csv results/parity/aux2/spread3_team_return_by_iteration.csv \
         results/parity/study_aux2:MAPPG
 Each argument is <study root>:<algorithm>[:<task>] (task default spread_3); finished
-trials only. --csv FILE also writes the first study's per-iteration team returns
-(env steps, one column per seed). With --at, each study's scores are its means around the last of those
-points (for runs longer than the comparison).
+trials only. --csv FILE (first, before --at) also writes the first study's
+per-iteration team returns (env steps, one column per seed; the seeds must have sampled
+the same env steps per iteration, as with MPE's fixed batch). With --at, each study's
+scores are its means around the last of those points (for runs longer than the
+comparison).
 """
 
 import statistics
@@ -51,6 +53,12 @@ def scores(spec: str, at=None):
 def write_csv(path: str, spec: str) -> None:
     histories = histories_of(spec)
     seeds = sorted(histories)
+    steps = histories[seeds[0]][0]
+    for s in seeds[1:]:
+        n = min(len(steps), len(histories[s][0]))
+        if list(histories[s][0][:n]) != list(steps[:n]):
+            raise SystemExit(f"--csv: seed {s} sampled other env steps per iteration than seed "
+                             f"{seeds[0]} (one shared env-step column cannot hold them)")
     rows = zip(histories[seeds[0]][0], *(histories[s][1] for s in seeds))
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", encoding="utf-8") as f:
