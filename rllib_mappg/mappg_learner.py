@@ -14,6 +14,7 @@ from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.utils.annotations import override
 
 from rllib_mappg.connectors.add_one_ts import ArrayAddOneTs
+from rllib_mappg.connectors.add_states import use_array_add_states
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
 from rllib_mappg.connectors.zero_pad import use_array_zero_pad
@@ -99,6 +100,8 @@ class MAPPGLearner(Learner, abc.ABC):
             # RLlib's padding piece with array copies (the same batch, a fraction of
             # the time).
             use_array_zero_pad(self._learner_connector)
+            # And RLlib's GRU-state piece with array slices (the same states).
+            use_array_add_states(self._learner_connector)
 
     @classmethod
     @override(Learner)

@@ -1,4 +1,5 @@
-"""RLlib's bootstrap-step piece with its three flag columns added as arrays."""
+"""RLlib's bootstrap-step piece: flag columns added as arrays, episodes elongated
+with one copy per buffer."""
 
 from __future__ import annotations
 
@@ -9,10 +10,50 @@ import numpy as np
 from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate
 from ray.rllib.core.columns import Columns
 from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
+from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.postprocessing.episodes import add_one_ts_to_episodes_and_truncate
 
-__all__ = ["ArrayAddOneTs"]
+__all__ = ["ArrayAddOneTs", "elongate_by_one_ts"]
+
+
+def _repeat_last(data: Any) -> Any:
+    # One np.concatenate per leaf; None where a leaf is not a non-empty array.
+    if isinstance(data, np.ndarray):
+        return np.concatenate([data, data[-1:]]) if len(data) else None
+    if type(data) is dict:
+        out = {k: _repeat_last(v) for k, v in data.items()}
+        return None if any(v is None for v in out.values()) else out
+    return None
+
+
+def elongate_by_one_ts(sa_episode: SingleAgentEpisode) -> None:
+    """What RLlib's ``add_one_ts_to_episodes_and_truncate`` does to one episode.
+
+    The last observation, info, action and every extra model output are repeated
+    once, a 0.0 reward appended, ``t`` advanced and an unfinished episode marked
+    truncated. RLlib's function appends through ``InfiniteLookbackBuffer.append``,
+    which maps dm-tree over each buffer and reads its last item through the
+    buffer's generic indexing: ~0.07 s per Spread-3 iteration (384 agent
+    episodes), a quarter of the learner connector. Here each finalized buffer's
+    ``data`` (a public attribute) is replaced by one ``np.concatenate`` per leaf.
+    Buffers of another shape (list data of a non-numpy episode, tuples, empty
+    arrays) go through RLlib's function, so the result is the same either way
+    (tests/connectors/test_add_one_ts.py).
+    """
+    buffers = [sa_episode.observations, sa_episode.actions,
+               *sa_episode.extra_model_outputs.values()]
+    new_data = [_repeat_last(b.data) if b.finalized else None for b in buffers]
+    if any(d is None for d in new_data) or not isinstance(sa_episode.rewards.data, np.ndarray):
+        add_one_ts_to_episodes_and_truncate([sa_episode])
+        return
+    for buffer, data in zip(buffers, new_data):
+        buffer.data = data
+    sa_episode.infos.append(sa_episode.infos[-1])
+    sa_episode.rewards.append(0.0)
+    sa_episode.t += 1
+    if not sa_episode.is_done:
+        sa_episode.is_truncated = True
 
 
 class ArrayAddOneTs(AddOneTsToEpisodesAndTruncate):
@@ -21,9 +62,11 @@ class ArrayAddOneTs(AddOneTsToEpisodesAndTruncate):
 
     RLlib 2.61's piece adds them one Python bool per step (~100,000
     ``add_batch_item`` calls per Spread-3 iteration, a quarter of the learner
-    connector's time); the episodes are changed exactly as there (ids suffixed with
-    the position, one step appended, unfinished chunks truncated), and after
-    padding the batch holds the same bool arrays (tests/connectors/test_zero_pad.py).
+    connector's time) and elongates the episodes through dm-tree (another quarter,
+    see :func:`elongate_by_one_ts`); the episodes are changed exactly as there (ids
+    suffixed with the position, one step appended, unfinished chunks truncated),
+    and after padding the batch holds the same bool arrays
+    (tests/connectors/test_zero_pad.py).
     """
 
     @override(AddOneTsToEpisodesAndTruncate)
@@ -40,7 +83,7 @@ class ArrayAddOneTs(AddOneTsToEpisodesAndTruncate):
                 self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False)):
             sa_episode.id_ += f"_{i}"
             n = len(sa_episode)
-            add_one_ts_to_episodes_and_truncate([sa_episode])
+            elongate_by_one_ts(sa_episode)
             # Real steps, then the appended bootstrap step (masked, never an end).
             mask = np.ones(n + 1, dtype=bool)
             mask[n] = False

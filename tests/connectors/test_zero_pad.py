@@ -1,5 +1,6 @@
-"""ArrayZeroPad and ArrayAddOneTs: the same learner batch as RLlib's
-AddTimeDimToBatchAndZeroPad and AddOneTsToEpisodesAndTruncate."""
+"""ArrayZeroPad, ArrayAddOneTs and ArrayAddStates: the same learner batch as
+RLlib's AddTimeDimToBatchAndZeroPad, AddOneTsToEpisodesAndTruncate and
+AddStatesFromEpisodesToBatch."""
 
 import copy
 
@@ -8,6 +9,9 @@ import pytest
 import torch
 import tree
 
+from ray.rllib.connectors.common.add_states_from_episodes_to_batch import (
+    AddStatesFromEpisodesToBatch,
+)
 from ray.rllib.connectors.common.add_time_dim_to_batch_and_zero_pad import (
     AddTimeDimToBatchAndZeroPad,
 )
@@ -17,6 +21,7 @@ from ray.rllib.utils.postprocessing.zero_padding import create_mask_and_seq_lens
 from ray.rllib.utils.spaces.space_utils import BatchedNdArray
 
 from rllib_mappg.connectors.add_one_ts import ArrayAddOneTs
+from rllib_mappg.connectors.add_states import ArrayAddStates
 from rllib_mappg.connectors.zero_pad import ArrayZeroPad, mask_and_seq_lens
 from tests.test_mappg import tiny
 
@@ -63,23 +68,27 @@ class _Module:
 def test_learner_pipeline_gives_rllibs_batch(sampled_len):
     # Episodes from a real MAPPG runner (2 envs: finished and cut episodes, several
     # sample() calls, so chunks with lookback), through the learner's own pipeline
-    # (agent order, critic GAE) once with ArrayAddOneTs and ArrayZeroPad and once with
-    # RLlib's pieces in their place: every column of the final train batch identical,
+    # (agent order, critic GAE) once with ArrayAddOneTs, ArrayZeroPad and ArrayAddStates
+    # and once with RLlib's pieces in their place: every column of the final train batch identical,
     # and the episodes changed alike.
     algo = tiny(train_batch_size_per_learner=sampled_len).build_algo()
     try:
         learner = algo.learner_group._learner
         ours = learner._learner_connector
         assert any(type(c) is ArrayZeroPad for c in ours.connectors)
-        assert not any(type(c) is AddTimeDimToBatchAndZeroPad for c in ours.connectors)
+        assert any(type(c) is ArrayAddStates for c in ours.connectors)
+        assert not any(type(c) in (AddTimeDimToBatchAndZeroPad, AddStatesFromEpisodesToBatch)
+                       for c in ours.connectors)
         stock = copy.deepcopy(ours)
         for piece, rllib_piece in ((ArrayZeroPad, AddTimeDimToBatchAndZeroPad(as_learner_connector=True)),
-                                   (ArrayAddOneTs, AddOneTsToEpisodesAndTruncate())):
+                                   (ArrayAddOneTs, AddOneTsToEpisodesAndTruncate()),
+                                   (ArrayAddStates, AddStatesFromEpisodesToBatch(as_learner_connector=True))):
             stock.insert_before(piece, rllib_piece)
             stock.remove(piece)
         assert [type(c).__name__ for c in stock.connectors][:4] == [
             "AddOneTsToEpisodesAndTruncate", "AddObservationsFromEpisodesToBatch",
             "AddColumnsFromEpisodesToTrainBatch", "AddTimeDimToBatchAndZeroPad"]
+        assert "AddStatesFromEpisodesToBatch" in [type(c).__name__ for c in stock.connectors]
         for _ in range(2):
             episodes = algo.env_runner.sample(num_timesteps=sampled_len, explore=True)
             ours_eps, stock_eps = copy.deepcopy(episodes), copy.deepcopy(episodes)
