@@ -142,14 +142,17 @@ def measure(quick: bool = False, repeats: int = 3, threads: int = 1) -> Dict[str
             for _ in range(cfg.aux_interval):
                 episodes = algo.env_runner.sample(num_timesteps=cfg.train_batch_size_per_learner)
                 captured.clear()
+                # The copies (the connector changes the episodes it is given) are made
+                # outside the timed spans: training hands the runner's episodes over as
+                # they are.
+                update_copy, connector_copy = copy.deepcopy(episodes), copy.deepcopy(episodes)
                 t0 = time.perf_counter()
-                algo.learner_group.update(episodes=copy.deepcopy(episodes), num_epochs=cfg.num_epochs,
+                algo.learner_group.update(episodes=update_copy, num_epochs=cfg.num_epochs,
                                           minibatch_size=cfg.minibatch_size)
                 policy_rllib = time.perf_counter() - t0
                 t0 = time.perf_counter()
                 learner._learner_connector(rl_module=learner.module, batch={},
-                                           episodes=copy.deepcopy(episodes),
-                                           shared_data={}, metrics=None)
+                                           episodes=connector_copy, shared_data={}, metrics=None)
                 connector = time.perf_counter() - t0
                 batch = {mid: captured[0][mid] for mid in captured[0]}
                 policy_plain = plain_policy_phase(learner, batch, cfg.num_epochs, optims)

@@ -35,16 +35,17 @@ def main() -> None:
         learner = algo.learner_group._learner  # the local learner (num_learners=0)
         episodes = algo.env_runner.sample(num_timesteps=config.train_batch_size_per_learner)
 
-        def run(calls: int) -> None:
-            for _ in range(calls):
-                learner._learner_connector(rl_module=learner.module, batch={},
-                                           episodes=copy.deepcopy(episodes),
+        def run(copies) -> None:
+            for eps in copies:
+                learner._learner_connector(rl_module=learner.module, batch={}, episodes=eps,
                                            shared_data={}, metrics=None)
 
-        run(1)
+        run([copy.deepcopy(episodes)])
+        # Copied before profiling (the pipeline changes the episodes it is given).
+        copies = [copy.deepcopy(episodes) for _ in range(3)]
         profile = cProfile.Profile()
         profile.enable()
-        run(3)
+        run(copies)
         profile.disable()
         pstats.Stats(profile).sort_stats("cumulative").print_stats(30)
     finally:

@@ -49,6 +49,12 @@ AUX_OPTIMIZER_MODES = ("separate", "shared")
 #: Train-batch column of a recurrent critic's GRU state at each sequence start
 #: ([B, critic_gru_hidden]), written by ``CentralisedCriticGAE``.
 CRITIC_STATE_IN = "critic_state_in"
+#: Train-batch column ([B] bool, B sequences or rows) of the rows the critic trains
+#: on: False where the row repeats another agent's row of the same env steps
+#: (same global state, targets, predictions and mask: with a shared policy
+#: every agent carries a copy of the one V(s) regression). Written by
+#: ``CentralisedCriticGAE``; a batch without it trains the critic on every row.
+CRITIC_ROWS = "critic_rows"
 #: Top-level key of MAPPG's own per-iteration figures in the result dict.
 MAPPG_RESULTS = "mappg"
 

@@ -18,7 +18,7 @@ from rllib_mappg.connectors.add_states import use_array_add_states
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
 from rllib_mappg.connectors.zero_pad import use_array_zero_pad
-from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN
+from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
 from rllib_mappg.torch import distributed
 
 #: Columns of each policy-phase train batch kept for the aux phase.
@@ -29,6 +29,8 @@ AUX_COLUMNS = (
     Postprocessing.VALUE_TARGETS,
     # A recurrent critic's GRU states at the sequence starts, for its aux epochs.
     CRITIC_STATE_IN,
+    # Which rows the critic's aux epochs train on (the others repeat them).
+    CRITIC_ROWS,
 )
 
 

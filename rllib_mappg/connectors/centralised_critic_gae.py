@@ -18,7 +18,7 @@ from ray.rllib.utils.typing import EpisodeType
 
 from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
 from rllib_mappg.connectors.zero_pad import pad_episodes, unpad_episodes
-from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN
+from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
 from rllib_mappg.torch import distributed
 
 
@@ -31,6 +31,57 @@ def _valid_rows(module_batch: Dict[str, Any], episode_lens: List[int], unpad) ->
     valid = np.ones(int(sum(episode_lens)), dtype=bool)
     valid[np.cumsum(episode_lens) - 1] = False
     return valid
+
+
+def _repeated_episodes(episodes: List[Any], n_units: List[int], state: torch.Tensor) -> np.ndarray:
+    """Per agent episode, the index of the first agent episode of the same
+    multi-agent episode chunk (same start, same length) whose global-state rows
+    hash alike (itself if none): the candidates whose critic rows may repeat
+    another agent's. Hashing the states pairs the agents that share a state even
+    where an earlier agent of the chunk has one of its own."""
+    rows = state.detach().cpu().numpy()
+    starts = np.cumsum([0] + list(n_units[:-1]))
+    first: Dict[Tuple[Any, int, int, int], int] = {}
+    return np.array([
+        first.setdefault((e.multi_agent_episode_id, e.t_started, n,
+                          hash(rows[a:a + n].tobytes())), i)
+        for i, (e, a, n) in enumerate(zip(episodes, starts, n_units))], dtype=np.int64)
+
+
+def _unit_sources(ref: np.ndarray, n_units: List[int]) -> np.ndarray:
+    """Per row (a sequence of a stateful module, a step otherwise), the row it
+    repeats under the episode mapping ``ref`` (itself where ``ref[i] == i``)."""
+    starts = np.cumsum([0] + list(n_units[:-1])).astype(np.int64)
+    episode = np.repeat(np.arange(len(n_units)), n_units)
+    offset = np.arange(int(sum(n_units))) - starts[episode]
+    return starts[ref[episode]] + offset
+
+
+def _equal_rows(columns: List[torch.Tensor], rows: np.ndarray, src: np.ndarray) -> np.ndarray:
+    """For each pair (rows[j], src[j]): whether all ``columns`` agree exactly there."""
+    if not len(rows):
+        return np.zeros(0, dtype=bool)
+    device = columns[0].device
+    rows_t, src_t = (torch.as_tensor(x, device=device) for x in (rows, src))
+    same = torch.ones(len(rows), dtype=torch.bool, device=device)
+    for col in columns:
+        same &= (col[rows_t] == col[src_t]).reshape(len(rows), -1).all(dim=1)
+    return same.cpu().numpy()
+
+
+def critic_rows(episodes: List[Any], episode_lens: List[int], seq_len: Optional[int],
+                state: torch.Tensor, columns: List[torch.Tensor]) -> torch.Tensor:
+    """``critic_rows`` of one module batch: False for each row (a sequence of a
+    stateful module, a step otherwise) that repeats, in ``state`` and every one of
+    ``columns``, the same row of an earlier agent episode of the same multi-agent
+    episode chunk (same start and length). The check is exact, so envs whose
+    agents see different global states or rewards keep all their rows."""
+    n_units = [math.ceil(n / seq_len) if seq_len else n for n in episode_lens]
+    src = _unit_sources(_repeated_episodes(episodes, n_units, state), n_units)
+    keep = src == np.arange(len(src))
+    dup = np.flatnonzero(~keep)
+    keep[dup[~_equal_rows([state, *columns], dup, src[dup])]] = True
+    return torch.as_tensor(keep, device=state.device)
 
 
 class CentralisedCriticGAE(ConnectorV2):
@@ -53,6 +104,8 @@ class CentralisedCriticGAE(ConnectorV2):
     - ``value_targets``: the returns R_hat (returns scale, not normalised), the
       targets of both the critic and the aux value head;
     - ``vf_preds``: the critic's normalised predictions, for value clipping;
+    - ``critic_rows``: which rows the critic trains on (:func:`critic_rows`: not
+      the copies that a shared policy's other agents hold of the same env steps);
     - ``critic_state_in`` (recurrent critic only, ``critic_gru_hidden`` > 0): the
       critic's GRU state at the start of every training sequence. The GRU runs
       through each episode chunk from zeros at the episode start; a chunk that
@@ -108,17 +161,34 @@ class CentralisedCriticGAE(ConnectorV2):
             self._critic_h.get(key, zeros) if e.t_started > 0 else zeros
             for key, e in zip(keys, episodes)
         ])
+        # Agent episodes that repeat another's (a shared policy's agents of one
+        # env: same global states, same GRU state in) run once and are copied.
+        ref = _repeated_episodes(episodes, n_seqs, state)
+        src = _unit_sources(ref, n_seqs)
+        dup = np.flatnonzero(src != np.arange(len(src)))
+        episode_of = np.repeat(np.arange(len(n_seqs)), n_seqs)
+        differ = dup[~_equal_rows([state], dup, src[dup])]
+        ref[episode_of[differ]] = episode_of[differ]
+        maybe = np.flatnonzero(ref != np.arange(len(ref)))
+        h_differs = maybe[~_equal_rows([h], maybe, ref[maybe])]
+        ref[h_differs] = h_differs
+        unique = ref == np.arange(len(ref))
         values = torch.zeros(state.shape[:2], device=state.device)
         h_in = torch.zeros((state.shape[0], critic.gru_hidden), device=state.device)
         outs = torch.zeros((*state.shape[:2], critic.gru_hidden), device=state.device)
         n_arr = np.asarray(n_seqs)
         for k in range(max(n_seqs, default=0)):
-            eps = np.flatnonzero(n_arr > k)
+            eps = np.flatnonzero((n_arr > k) & unique)
             rows = torch.as_tensor(starts[eps] + k, device=state.device)
             eps_t = torch.as_tensor(eps, device=state.device)
             v, out = critic.sequence_values(state[rows], h[eps_t])
             values[rows], h_in[rows], outs[rows] = v, h[eps_t], out
             h[eps_t] = out[:, -1]
+        src = _unit_sources(ref, n_seqs)
+        copied = np.flatnonzero(src != np.arange(len(src)))
+        if len(copied):
+            to, frm = (torch.as_tensor(x, device=state.device) for x in (copied, src[copied]))
+            values[to], h_in[to], outs[to] = values[frm], h_in[frm], outs[frm]
         # The state entering each chunk's bootstrap row is the one its next chunk
         # (same episode, next call) starts from.
         for i, key in enumerate(keys):
@@ -139,13 +209,14 @@ class CentralisedCriticGAE(ConnectorV2):
         env_truncated_ids = set() if self.bootstrap_time_limit else {
             e.id_ for e in episodes if getattr(e, "is_truncated", False)
         }
-        computed = {}
+        computed, module_episodes_of = {}, {}
         for module_id, module_batch in batch.items():
             if module_id == CRITIC_MODULE_ID:
                 continue
             module = rl_module[module_id].unwrapped()
             state = module_batch[Columns.OBS]["state"]
             module_episodes = [e for e in sa_episodes if e.module_id in (None, module_id)]
+            module_episodes_of[module_id] = module_episodes
             episode_lens = [len(e) for e in module_episodes]
             with torch.no_grad():
                 if critic.is_recurrent:
@@ -198,6 +269,18 @@ class CentralisedCriticGAE(ConnectorV2):
                 advantages, dtype=torch.float32, device=device)
             module_batch[Postprocessing.VALUE_TARGETS] = torch.as_tensor(
                 targets, dtype=torch.float32, device=device)
+            # Targets compared on the loss-masked steps only: a bootstrap row's target
+            # runs on into whatever episode follows it in the batch.
+            mask = module_batch.get(Columns.LOSS_MASK)
+            if mask is None:
+                continue
+            module_batch[CRITIC_ROWS] = critic_rows(
+                module_episodes_of[module_id], episode_lens,
+                module.model_config["max_seq_len"] if module.is_stateful() else None,
+                module_batch[Columns.OBS]["state"],
+                [mask, torch.where(mask, module_batch[Postprocessing.VALUE_TARGETS], 0.0),
+                 module_batch[Columns.VF_PREDS]]
+                + ([module_batch[CRITIC_STATE_IN]] if CRITIC_STATE_IN in module_batch else []))
         self._critic_h, self._next_critic_h = self._next_critic_h, {}
         return batch
 

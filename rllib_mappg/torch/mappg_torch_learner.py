@@ -18,7 +18,7 @@ from ray.rllib.utils.metrics import ALL_MODULES
 from ray.rllib.utils.torch_utils import clip_gradients
 from ray.rllib.utils.typing import ModuleID
 
-from rllib_mappg.mappg import CRITIC_MODULE_ID
+from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
 from rllib_mappg.mappg_learner import MAPPGLearner
 from rllib_mappg.multi_agent_config import learner_torch_threads
 from rllib_mappg.torch import distributed
@@ -45,11 +45,31 @@ def value_error_loss(err: torch.Tensor, use_huber: bool, huber_delta: float) -> 
     return err**2 / 2
 
 
+def critic_rows(batch: Dict[str, Any]) -> Dict[str, Any]:
+    """The part of an actor module's (mini)batch that the critic trains on.
+
+    The rows ``CentralisedCriticGAE`` marked in ``critic_rows``: with a shared
+    policy every agent's rows repeat the same V(s) regression (Spread-3: three
+    copies of every env step), and the critic's mean loss over one copy is the
+    same number at a third of the forward and backward passes. The whole batch
+    where nothing repeats (or the column is absent).
+    """
+    rows = batch.get(CRITIC_ROWS) if hasattr(batch, "get") else None
+    if rows is None or bool(rows.all()):
+        return batch
+    view = {col: batch[col][rows] for col in (
+        Columns.LOSS_MASK, Postprocessing.VALUE_TARGETS, Columns.VF_PREDS, CRITIC_STATE_IN)
+        if col in batch}
+    view[Columns.OBS] = {"state": batch[Columns.OBS]["state"][rows]}
+    return view
+
+
 def critic_error_sum(critic, batch: Dict[str, Any], *, use_huber: bool,
                      huber_delta: float) -> Tuple[torch.Tensor, torch.Tensor]:
     """The critic's aux-phase value loss on one module's minibatch: the sum of the
     element-wise loss against the ValueNorm-normalised targets over the unmasked
-    steps, and the number of those steps."""
+    steps (of the rows in ``critic_rows``), and the number of those steps."""
+    batch = critic_rows(batch)
     mask = batch[Columns.LOSS_MASK].float()
     target = critic.value_norm.normalize(batch[Postprocessing.VALUE_TARGETS])
     values = critic.batch_values(batch)
@@ -277,14 +297,15 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             losses[mid] = policy_loss - cfg.entropy_coeff * entropy
             self._check_finite(losses[mid], "policy-phase loss", mid)
 
-            values = critic.batch_values(module_batch)
-            target = critic.value_norm.normalize(module_batch[Postprocessing.VALUE_TARGETS])
+            critic_batch = critic_rows(module_batch)
+            values = critic.batch_values(critic_batch)
+            target = critic.value_norm.normalize(critic_batch[Postprocessing.VALUE_TARGETS])
             err = value_error_loss(target - values, cfg.use_huber, cfg.huber_delta)
             if cfg.use_value_clip:
-                old = module_batch[Columns.VF_PREDS]
+                old = critic_batch[Columns.VF_PREDS]
                 clipped = old + torch.clamp(values - old, -cfg.vf_clip_param, cfg.vf_clip_param)
                 err = torch.max(err, value_error_loss(target - clipped, cfg.use_huber, cfg.huber_delta))
-            maskf = mask.to(err.dtype)
+            maskf = critic_batch[Columns.LOSS_MASK].to(err.dtype)
             vf_sum = vf_sum + (err * maskf).sum()
             vf_count = vf_count + maskf.sum()
             with torch.no_grad():

@@ -14,6 +14,7 @@ from ray.rllib.connectors.connector_v2 import ConnectorV2
 from ray.rllib.core.columns import Columns
 from ray.rllib.evaluation.postprocessing import Postprocessing
 
+from rllib_mappg.mappg import CRITIC_ROWS
 from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
 from tests.test_mappg import tiny
 
@@ -129,8 +130,20 @@ def _hand_recurrent_values(critic, states, h):
     return np.array(values), h
 
 
-def test_recurrent_critic_carries_its_state_through_episodes_and_chunks():
+def _shift_state(episodes, agent_id, by):
+    # A different global state for one agent (as an env with agent-specific
+    # states would give): a new array, the runner's are read-only.
+    for e in episodes:
+        sa = e.agent_episodes[agent_id]
+        data = sa.observations.data
+        sa.observations.data = {**data, "state": data["state"] + by}
+
+
+@pytest.mark.parametrize("agent_specific_state", [False, True])
+def test_recurrent_critic_carries_its_state_through_episodes_and_chunks(agent_specific_state):
     # MAPPG with an aux phase every iteration: its critic epochs need the stored states.
+    # With one agent's states shifted, its rows are its own: neither copied from
+    # another agent's critic pass nor left out of the critic's training rows.
     algo = tiny(train_batch_size_per_learner=80, aux_interval=1).rl_module(
         model_config={"gru_hidden": 16, "hidden": [16], "input_size": 16,
                       "critic_gru_hidden": 8, "max_seq_len": 4}).build_algo()
@@ -145,7 +158,9 @@ def test_recurrent_critic_carries_its_state_through_episodes_and_chunks():
         for call in range(2):
             episodes = algo.env_runner.sample(num_timesteps=80, explore=True,
                                               force_reset=call == 0)
-            expected = []
+            if agent_specific_state:
+                _shift_state(episodes, "agent_1", 0.25)
+            expected, agents = [], []
             for sa in ConnectorV2.single_agent_episode_iterator(
                     episodes, agents_that_stepped_only=False):
                 key = (sa.multi_agent_episode_id, sa.agent_id)
@@ -155,10 +170,17 @@ def test_recurrent_critic_carries_its_state_through_episodes_and_chunks():
                 # The state after the last real step enters the next chunk.
                 values, h_end[key] = _hand_recurrent_values(critic, states[:-1], h0)
                 expected.append(values)
+                agents += [sa.agent_id] * -(-len(sa) // 4)  # one per sequence
             module_batch, mask = learner_batch(learner, episodes)
             got = module_batch[Columns.VF_PREDS].numpy()[mask]
             np.testing.assert_allclose(got, np.concatenate(expected), rtol=1e-4, atol=1e-5)
             assert module_batch["critic_state_in"].shape == (mask.shape[0], 8)
+            trained = np.asarray(agents)[module_batch[CRITIC_ROWS].numpy()]
+            # One agent's copy of the shared states, plus the shifted agent's own.
+            assert len(trained) * 3 == len(agents) * (2 if agent_specific_state else 1)
+            assert len(set(trained)) == (2 if agent_specific_state else 1)
+            if agent_specific_state:
+                assert "agent_1" in trained
         assert continued > 0
         # The recurrent critic trains (with its stored states, also in the aux
         # phase's critic epochs) and stays finite.
@@ -166,5 +188,34 @@ def test_recurrent_critic_carries_its_state_through_episodes_and_chunks():
         assert result["mappg"]["aux_phase_ran"] == 1.0
         assert np.isfinite(result["learners"][CRITIC_MODULE_ID]["vf_loss"])
         assert np.isfinite(result["learners"][CRITIC_MODULE_ID]["aux_critic_loss"])
+    finally:
+        algo.stop()
+
+
+def test_critic_trains_once_on_the_env_steps_that_a_shared_policy_repeats():
+    # Spread-3 with one shared actor: every env step sits in the batch three times
+    # (once per agent) with the same state and targets. The critic trains on one
+    # copy: a third of the rows, the same loss as over all of them.
+    algo = tiny(config_cls=__import__("rllib_mappg").MAPPOConfig).build_algo()
+    try:
+        algo.train()
+        learner = algo.learner_group._learner
+        episodes = algo.env_runner.sample(num_timesteps=100, explore=True)
+        batch = learner._learner_connector(rl_module=learner.module, batch={}, episodes=episodes,
+                                           shared_data={}, metrics=learner.metrics)
+        rows = batch["shared_policy"][CRITIC_ROWS].numpy()
+        assert rows.sum() * 3 == len(rows)
+        fwd_out = {mid: learner.module[mid].unwrapped().forward_train(batch[mid])
+                   for mid in batch if mid != CRITIC_MODULE_ID}
+        # compute_losses updates ValueNorm first: both calls start from its state.
+        value_norm = learner.module[CRITIC_MODULE_ID].unwrapped().value_norm
+        norm_state = {k: v.clone() for k, v in value_norm.state_dict().items()}
+        with torch.no_grad():
+            once = learner.compute_losses(fwd_out=fwd_out, batch=batch)[CRITIC_MODULE_ID]
+            value_norm.load_state_dict(norm_state)
+            batch["shared_policy"][CRITIC_ROWS] = torch.ones(len(rows), dtype=torch.bool)
+            every = learner.compute_losses(fwd_out=fwd_out, batch=batch)[CRITIC_MODULE_ID]
+        assert float(once) > 0
+        np.testing.assert_allclose(float(once), float(every), rtol=1e-5)
     finally:
         algo.stop()
