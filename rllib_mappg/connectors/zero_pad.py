@@ -177,6 +177,10 @@ class ArrayZeroPad(AddTimeDimToBatchAndZeroPad):
                 shared_data[f"_zero_padded_for_mid={mid if mid is not None else DEFAULT_MODULE_ID}"] = True
 
         add_mask = not shared_data.get("_added_loss_mask_for_valid_episode_ts")
+        # Most agent episodes share a few lengths (25-step MPE episodes, cut chunks):
+        # their masks and sequence lengths are made once per length. The batch holds
+        # views of the same rows; BatchIndividualItems copies them when it stacks.
+        layouts: Dict[Tuple[int, int], Tuple[list, list]] = {}
         for sa_episode in self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False):
             if sa_episode.module_id is not None:
                 module = rl_module[sa_episode.module_id]
@@ -184,7 +188,10 @@ class ArrayZeroPad(AddTimeDimToBatchAndZeroPad):
                 module = rl_module[DEFAULT_MODULE_ID] if isinstance(rl_module, MultiRLModule) else rl_module
             if not module.is_stateful():
                 continue
-            mask, seq_lens = mask_and_seq_lens(len(sa_episode), module.model_config["max_seq_len"])
+            key = (len(sa_episode), module.model_config["max_seq_len"])
+            if key not in layouts:
+                layouts[key] = mask_and_seq_lens(*key)
+            mask, seq_lens = layouts[key]
             self.add_n_batch_items(batch=batch, column=Columns.SEQ_LENS, items_to_add=seq_lens,
                                    num_items=len(seq_lens), single_agent_episode=sa_episode)
             if add_mask:
