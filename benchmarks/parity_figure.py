@@ -11,11 +11,16 @@ means at those points.
 
 ``--take MAPPG=results/parity/study_aux2`` draws that algorithm's curve from another
 results root (a later study of one algorithm beside the first root's others).
+``--official-csv results/parity/official_log1/spread3_team_return_by_update.csv`` (written
+by ``results/parity/official_scores.py``) draws the official code's every-update curve
+(mean over its seeds, band: min to max) and tables its 9-update means instead of the
+single logged updates below.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +40,15 @@ OFFICIAL = {
 }
 
 
+def official_curves(path: Path):
+    """(env steps, [seeds x updates] team returns) from official_scores.py's CSV."""
+    with path.open(newline="") as f:
+        rows = [r for r in csv.reader(f)]
+    body = [r for r in rows[1:] if all(v != "" for v in r)]
+    steps = np.array([int(r[0]) for r in body])
+    return steps, np.array([[float(v) for v in r[1:]] for r in body]).T
+
+
 def spread3_cells(root: Path, study: str):
     """algorithm -> seed -> (env steps, training team returns) of Spread-3 under ``root``."""
     return collect(root, metric="train", finished_only=True)[study]["spread_3"]
@@ -51,6 +65,8 @@ def main() -> None:
     parser.add_argument("--previous-label", default="MAPPO, previous default")
     parser.add_argument("--take", action="append", default=[], metavar="ALGO=ROOT",
                         help="Draw ALGO from the results root ROOT instead (repeatable)")
+    parser.add_argument("--official-csv", type=Path, default=None,
+                        help="The official code's per-update returns (official_scores.py --csv)")
     args = parser.parse_args()
     cells = spread3_cells(args.results, args.study)
     for spec in args.take:
@@ -65,7 +81,19 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    print("| env steps | official MAPPO (2 seeds) | "
+    official = {p: float(np.mean(v)) for p, v in OFFICIAL.items()}
+    official_label = "official MAPPO (2 seeds)"
+    if args.official_csv is not None:
+        o_steps, o_curves = official_curves(args.official_csv)
+        o_mean = o_curves.mean(axis=0)
+        ax.plot(o_steps, o_mean, color="black", lw=1,
+                label=f"official MAPPO, every update (n={o_curves.shape[0]})")
+        ax.fill_between(o_steps, o_curves.min(axis=0), o_curves.max(axis=0), color="black", alpha=0.1)
+        for point in OFFICIAL:
+            i = int(np.argmin(np.abs(o_steps - point)))
+            official[point] = float(o_mean[max(0, i - 4): i + 5].mean())
+        official_label = f"official MAPPO ({o_curves.shape[0]} seeds, 9 updates)"
+    print(f"| env steps | {official_label} | "
           + " | ".join(f"{a} ({len(c)} seeds)" for a, c in cells.items()) + " |")
     print("|---:|---:|" + "---:|" * len(cells))
     table = {}
@@ -84,10 +112,11 @@ def main() -> None:
         ax.plot(steps, curves.mean(axis=0), "--", color="grey",
                 label=f"{args.previous_label} (n={curves.shape[0]})")
     xs = list(OFFICIAL)
-    ax.plot(xs, [np.mean(v) for v in OFFICIAL.values()], "ko", label="official MAPPO (mean of 2 seeds)")
+    if args.official_csv is None:
+        ax.plot(xs, [official[p] for p in xs], "ko", label="official MAPPO (mean of 2 seeds)")
     for point in xs[1:]:  # the first official point is a single update: plotted only
         row = " | ".join(f"{table[point].get(a, float('nan')):.1f}" for a in cells)
-        print(f"| {point:,} | {np.mean(OFFICIAL[point]):.1f} | {row} |")
+        print(f"| {point:,} | {official[point]:.1f} | {row} |")
     ax.set_xlabel("env steps")
     ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
     ax.set_ylabel("training team return (Spread-3)")

@@ -1,0 +1,103 @@
+"""Scores of the official MAPPO code's Spread-3 runs, in this package's convention.
+
+Reads the stdout logs of marlbenchmark/on-policy's ``train_mpe.py`` run with
+``--log_interval 1`` (one "total num timesteps" line and one "average episode rewards"
+line per update; that figure is the mean team return of the update's 128 episodes,
+the package's ``env_runners/team_episode_return_mean``), writes them as one CSV (env
+steps, one column per seed) and prints, per seed and as mean over seeds, the
+9-update means around given env steps and the mean of the last 10 updates (the
+score ``rllib report`` gives this package's runs), then Welch's test against a study
+of this package.
+
+Usage (repository root):
+    python results/parity/official_scores.py results/parity/official_log1/seed_*.log \
+        --csv results/parity/official_log1/spread3_team_return_by_update.csv \
+        --against results/parity/study_rcritic:MAPPO
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import re
+import statistics
+import sys
+from pathlib import Path
+from typing import Dict, List, Tuple
+
+STEPS = re.compile(r"total num timesteps (\d+)/")
+REWARD = re.compile(r"average episode rewards is (-?[\d.]+(?:e-?\d+)?)")
+
+
+def read_log(path: Path) -> Tuple[List[int], List[float]]:
+    """(env steps, team return) per update, in the order logged."""
+    steps, rets, pending = [], [], None
+    for line in path.read_text().splitlines():
+        m = STEPS.search(line)
+        if m:
+            pending = int(m.group(1))
+            continue
+        m = REWARD.search(line)
+        if m and pending is not None and not line.startswith("eval"):
+            steps.append(pending)
+            rets.append(float(m.group(1)))
+            pending = None
+    if not steps:
+        raise SystemExit(f"{path}: no 'total num timesteps' / 'average episode rewards' lines "
+                         "(run train_mpe.py with --log_interval 1 and keep its stdout).")
+    return steps, rets
+
+
+def around(steps: List[int], rets: List[float], point: int, k: int = 4) -> float:
+    i = min(range(len(steps)), key=lambda j: abs(steps[j] - point))
+    return statistics.mean(rets[max(0, i - k):i + k + 1])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("logs", nargs="+", type=Path, help="train_mpe.py stdout logs, one per seed")
+    parser.add_argument("--at", type=int, nargs="*", default=[100_000, 250_000, 500_000, 750_000])
+    parser.add_argument("--csv", type=Path, help="write the per-update returns here")
+    parser.add_argument("--against", help="<study root>:<algorithm>[:<task>] of this package "
+                                          "(results/parity/seed_scores.py's form) for Welch's test")
+    args = parser.parse_args(argv)
+    runs: Dict[str, Tuple[List[int], List[float]]] = {p.stem: read_log(p) for p in args.logs}
+    lengths = {len(s) for s, _ in runs.values()}
+    if len(lengths) != 1:
+        print(f"warning: runs of different lengths {sorted(lengths)} (unfinished run?)", file=sys.stderr)
+    if args.csv:
+        with args.csv.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["env_steps", *runs])
+            first = next(iter(runs.values()))[0]
+            for i, s in enumerate(first):
+                w.writerow([s, *(r[1][i] if i < len(r[1]) else "" for r in runs.values())])
+    scores = {name: statistics.mean(r[-10:]) for name, (_, r) in runs.items()}
+    print("| run | " + " | ".join(f"{p:,}" for p in args.at) + " | last 10 updates |")
+    print("|---|" + "---:|" * (len(args.at) + 1))
+    for name, (steps, rets) in runs.items():
+        print(f"| {name} (to {steps[-1]:,}) | " + " | ".join(
+            f"{around(steps, rets, p):.1f}" for p in args.at) + f" | {scores[name]:.1f} |")
+    mean_at = [statistics.mean(around(s, r, p) for s, r in runs.values()) for p in args.at]
+    vals = list(scores.values())
+    sd = statistics.stdev(vals) if len(vals) > 1 else float("nan")
+    print(f"| mean over {len(runs)} | " + " | ".join(f"{m:.1f}" for m in mean_at)
+          + f" | {statistics.mean(vals):.1f} ± {sd:.1f} |")
+    if args.against:
+        from scipy import stats as sps
+
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from seed_scores import histories_of  # noqa: E402
+
+        from rllib_mappg.experiments.stats import last_k_mean
+
+        ours = [last_k_mean(rets, 10) for _, rets in histories_of(args.against).values()]
+        t = sps.ttest_ind(vals, ours, equal_var=False)
+        print(f"\n{args.against}: {statistics.mean(ours):.1f} ± {statistics.stdev(ours):.1f} "
+              f"(n={len(ours)}); official {statistics.mean(vals):.1f} (n={len(vals)}); "
+              f"Welch p = {t.pvalue:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
