@@ -56,10 +56,11 @@ class ArrayAddStates(AddStatesFromEpisodesToBatch):
     def __call__(self, *, rl_module, batch: Dict[str, Any], episodes: List[Any],
                  explore: Optional[bool] = None, shared_data: Optional[dict] = None,
                  **kwargs) -> Any:
-        if (rl_module is None or not rl_module.is_stateful() or Columns.STATE_IN in batch):
-            return batch
-        plan = self._plan(rl_module, episodes) if (
-            self._as_learner_connector and Columns.NEXT_OBS not in batch) else None
+        # RLlib's early outs (stateless module, states already there) stay RLlib's.
+        handled = (self._as_learner_connector and rl_module is not None
+                   and rl_module.is_stateful() and Columns.STATE_IN not in batch
+                   and Columns.NEXT_OBS not in batch)
+        plan = self._plan(rl_module, episodes) if handled else None
         if plan is None:
             return super().__call__(rl_module=rl_module, batch=batch, episodes=episodes,
                                     explore=explore, shared_data=shared_data, **kwargs)

@@ -45,7 +45,7 @@ def value_error_loss(err: torch.Tensor, use_huber: bool, huber_delta: float) -> 
     return err**2 / 2
 
 
-def critic_rows(batch: Dict[str, Any]) -> Dict[str, Any]:
+def critic_part(batch: Dict[str, Any]) -> Dict[str, Any]:
     """The part of an actor module's (mini)batch that the critic trains on.
 
     The rows ``CentralisedCriticGAE`` marked in ``critic_rows``: with a shared
@@ -54,7 +54,7 @@ def critic_rows(batch: Dict[str, Any]) -> Dict[str, Any]:
     same number at a third of the forward and backward passes. The whole batch
     where nothing repeats (or the column is absent).
     """
-    rows = batch.get(CRITIC_ROWS) if hasattr(batch, "get") else None
+    rows = batch.get(CRITIC_ROWS)
     if rows is None or bool(rows.all()):
         return batch
     view = {col: batch[col][rows] for col in (
@@ -69,7 +69,7 @@ def critic_error_sum(critic, batch: Dict[str, Any], *, use_huber: bool,
     """The critic's aux-phase value loss on one module's minibatch: the sum of the
     element-wise loss against the ValueNorm-normalised targets over the unmasked
     steps (of the rows in ``critic_rows``), and the number of those steps."""
-    batch = critic_rows(batch)
+    batch = critic_part(batch)
     mask = batch[Columns.LOSS_MASK].float()
     target = critic.value_norm.normalize(batch[Postprocessing.VALUE_TARGETS])
     values = critic.batch_values(batch)
@@ -297,7 +297,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             losses[mid] = policy_loss - cfg.entropy_coeff * entropy
             self._check_finite(losses[mid], "policy-phase loss", mid)
 
-            critic_batch = critic_rows(module_batch)
+            critic_batch = critic_part(module_batch)
             values = critic.batch_values(critic_batch)
             target = critic.value_norm.normalize(critic_batch[Postprocessing.VALUE_TARGETS])
             err = value_error_loss(target - values, cfg.use_huber, cfg.huber_delta)
