@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import torch
 
-from ray.rllib.connectors.connector_v2 import ConnectorV2
 from ray.rllib.core.columns import Columns
 from ray.rllib.evaluation.postprocessing import Postprocessing
 
+from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
 from rllib_mappg.mappg import CRITIC_ROWS
 from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
 from tests.test_mappg import tiny
@@ -59,8 +59,7 @@ def run_pipeline(bootstrap_time_limit, time_in_state):
         episodes = algo.env_runner.sample(num_timesteps=80, explore=True)
         critic = learner.module[CRITIC_MODULE_ID].unwrapped()
         expected_adv, expected_targets, env_truncated = [], [], []
-        for sa in ConnectorV2.single_agent_episode_iterator(
-                episodes, agents_that_stepped_only=False):
+        for sa in ordered_single_agent_episodes(episodes):
             states = np.asarray(sa.get_observations(slice(0, len(sa) + 1))["state"])
             with torch.no_grad():
                 values = critic.denormalized_values(torch.as_tensor(states)).numpy()
@@ -132,11 +131,15 @@ def _hand_recurrent_values(critic, states, h):
 
 def _shift_state(episodes, agent_id, by):
     # A different global state for one agent (as an env with agent-specific
-    # states would give): a new array, the runner's are read-only.
+    # states would give): a new array, the runner's are read-only. One feature
+    # only: the critic's input LayerNorm would cancel a shift of all of them, and
+    # then the values could not tell whose rows are whose.
     for e in episodes:
         sa = e.agent_episodes[agent_id]
         data = sa.observations.data
-        sa.observations.data = {**data, "state": data["state"] + by}
+        state = np.array(data["state"], copy=True)
+        state[..., 0] += by
+        sa.observations.data = {**data, "state": state}
 
 
 @pytest.mark.parametrize("agent_specific_state", [False, True])
@@ -161,8 +164,9 @@ def test_recurrent_critic_carries_its_state_through_episodes_and_chunks(agent_sp
             if agent_specific_state:
                 _shift_state(episodes, "agent_1", 0.25)
             expected, agents = [], []
-            for sa in ConnectorV2.single_agent_episode_iterator(
-                    episodes, agents_that_stepped_only=False):
+            # The batch's row order (agent_order), not RLlib's set order, which
+            # follows PYTHONHASHSEED.
+            for sa in ordered_single_agent_episodes(episodes):
                 key = (sa.multi_agent_episode_id, sa.agent_id)
                 h0 = torch.zeros(8) if sa.t_started == 0 else h_end[key]
                 continued += sa.t_started > 0
