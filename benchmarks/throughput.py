@@ -583,6 +583,32 @@ def _fmt(x: float, nd: int = 0) -> str:
     return f"{x:,.{nd}f}" if x == x else "n/a"
 
 
+# Issue 12's (d) targets, as shares of the raw rate (a): MAPPG and MAPPO training.
+TARGETS = {"mappg": 0.40, "mappo": 0.50}
+
+
+def ceilings(envs: Dict[str, Any], limit: Dict[str, Any]) -> Dict[str, Dict[str, float]]:
+    """(h): the fastest a loop that samples, then trains, could run on the envs whose
+    iteration row (g) timed (Spread-3: the tuned example's batch and networks; mpe2 or
+    the numpy MPE). Per aux cycle of K iterations of B env steps (B, K and the limits
+    in seconds from (g)), MAPPG: K*B / (K*B / raw + K * policy limit + aux limit);
+    MAPPO: B / (B / raw + policy limit)."""
+    out = {}
+    med = limit["medians"]
+    b, k = int(limit["train_batch"]), int(limit["aux_interval"])
+    for name, r in envs.items():
+        raw = r.get("sampling", {}).get("raw", {}).get("steps_per_s")
+        spec = ENVS.get(name, {})
+        if not raw or spec.get("tuned") != "tuned_examples/mappg_spread.yaml" \
+                or spec.get("env_config", {}).get("N") != 3:
+            continue
+        mappo = b / (b / raw + med["policy_plain"])
+        mappg = k * b / (k * b / raw + k * med["policy_plain"] + med["aux_plain"])
+        out[name] = {"mappg": mappg, "mappo": mappo, "mappg_over_raw": mappg / raw,
+                     "mappo_over_raw": mappo / raw}
+    return out
+
+
 def tables(results: Dict[str, Any]) -> str:
     lines = []
     envs = results["envs"]
@@ -650,6 +676,21 @@ def tables(results: Dict[str, Any]) -> str:
     if results.get("phase_limit"):
         lines.append("")
         lines.append("(g) limit: " + phase_limit.table(results["phase_limit"]))
+    if results.get("ceilings"):
+        lines.append("")
+        lines.append("(h) ceiling of a sample-then-train iteration: env steps/s if sampling ran at "
+                     "the raw rate (a) and both phases at their plain-torch limits (g), nothing "
+                     "else (no GAE pass, no weight sync); against the targets")
+        lines.append("")
+        lines.append("| env | MAPPG ceiling | /(a) | MAPPG (d) | target | MAPPO ceiling | /(a) | "
+                     "MAPPO (d) | target |")
+        lines.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for name, c in results["ceilings"].items():
+            t = envs[name].get("training", {})
+            d = {k: t.get(k, {}).get("steps_per_s", float("nan")) for k in ("mappg", "mappo")}
+            lines.append(f"| {ENVS[name]['label']} | {_fmt(c['mappg'])} | {c['mappg_over_raw']:.0%} | "
+                         f"{_fmt(d['mappg'])} | {TARGETS['mappg']:.0%} | {_fmt(c['mappo'])} | "
+                         f"{c['mappo_over_raw']:.0%} | {_fmt(d['mappo'])} | {TARGETS['mappo']:.0%} |")
     lines.append("")
     lines.append("Peak RSS per process, MB")
     lines.append("")
@@ -760,6 +801,7 @@ def main(argv=None) -> int:
             print(f"== (g) phase limit, {threads} learner thread(s)", flush=True)
             results["phase_limit"] = phase_limit.measure(quick=q, repeats=1 if q else 3,
                                                          threads=threads)
+            results["ceilings"] = ceilings(results["envs"], results["phase_limit"])
     finally:
         ray.shutdown()
     results["driver_rss_mb"] = _maxrss_mb()

@@ -458,6 +458,27 @@ def test_throughput_benchmark_quick_mode(tmp_path):
     assert {"lean_over_raw", "lean_over_stock", "mappg_train_over_raw",
             "mappg_over_mappo_wall"} <= set(entry["ratios"])
     assert data["machine"]["cpus"] >= 1 and data["table_markdown"]
+    # (h): the sample-then-train ceiling beside the targets.
+    assert "(h) ceiling" in proc.stdout and data["ceilings"]["spread3"]["mappo"] > 0
+
+
+def test_throughput_ceiling_by_hand():
+    sys.path.insert(0, os.path.join(REPO, "benchmarks"))
+    try:
+        import throughput
+    finally:
+        sys.path.remove(os.path.join(REPO, "benchmarks"))
+    envs = {"spread3": {"sampling": {"raw": {"steps_per_s": 4000.0}}},
+            "walker": {"sampling": {"raw": {"steps_per_s": 5000.0}}}}
+    limit = {"train_batch": 3200, "aux_interval": 4,
+             "medians": {"policy_plain": 1.0, "aux_plain": 2.0}}
+    got = throughput.ceilings(envs, limit)
+    # Walker's iteration is not the one (g) timed: no ceiling for it.
+    assert set(got) == {"spread3"}
+    # 3200 steps at 4000/s = 0.8 s, then 1 s of policy phase; MAPPG adds 2 s per 4 iterations.
+    assert got["spread3"]["mappo"] == pytest.approx(3200 / 1.8)
+    assert got["spread3"]["mappg"] == pytest.approx(12800 / (3.2 + 4.0 + 2.0))
+    assert got["spread3"]["mappg_over_raw"] == pytest.approx(12800 / 9.2 / 4000)
 
 
 
