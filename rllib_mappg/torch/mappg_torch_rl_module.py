@@ -140,6 +140,22 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         out, h_last = self._gru(x, h0)
         return out, h_last.squeeze(0)
 
+    # TorchRLModule's forward_inference/forward_exploration call self.eval() on every
+    # call, a walk over all submodules even when nothing changes: ~0.11 of the ~0.84 ms
+    # that one forward pass of a runner's batch takes (Spread-3, 96 rows). A module
+    # already in eval mode (the lean runner puts its modules there once) skips it.
+    @override(TorchRLModule)
+    def forward_inference(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+        if self.training:
+            return super().forward_inference(batch, **kwargs)
+        return self._forward_inference(batch, **kwargs)
+
+    @override(TorchRLModule)
+    def forward_exploration(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+        if self.training:
+            return super().forward_exploration(batch, **kwargs)
+        return self._forward_exploration(batch, **kwargs)
+
     @override(TorchRLModule)
     def _forward(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
         out, h_last = self._obs_sequence(batch)

@@ -60,6 +60,26 @@ def test_action_distribution_ignores_global_state(action_space, method):
     torch.testing.assert_close(out1[Columns.STATE_OUT]["h"], out2[Columns.STATE_OUT]["h"])
 
 
+@pytest.mark.parametrize("method", ["forward_inference", "forward_exploration"])
+def test_acting_runs_in_eval_mode_and_keeps_the_modules_mode(method):
+    # RLlib's contract for acting: eval mode during the pass, the caller's mode after.
+    # The package skips RLlib's per-call eval() walk where the module is in eval mode
+    # already; both paths give the same outputs.
+    actor = make_actor(ACTION_SPACES[0], layer_norm=True)
+    seen = []
+    actor._trunk.register_forward_hook(lambda mod, i, o: seen.append(mod.training))
+    with torch.no_grad():
+        actor.train()
+        from_train = getattr(actor, method)(batch())
+        assert actor.training and all(m.training for m in actor.modules())
+        actor.eval()
+        from_eval = getattr(actor, method)(batch())
+        assert not any(m.training for m in actor.modules())
+    assert seen == [False, False]
+    torch.testing.assert_close(from_train[Columns.ACTION_DIST_INPUTS],
+                               from_eval[Columns.ACTION_DIST_INPUTS])
+
+
 def test_action_distribution_follows_local_observation():
     actor = make_actor(ACTION_SPACES[0])
     b1, b2 = batch(seed=0), batch(seed=0)
