@@ -590,20 +590,25 @@ TARGETS = {"mappg": 0.40, "mappo": 0.50}
 def ceilings(envs: Dict[str, Any], limit: Dict[str, Any]) -> Dict[str, Dict[str, float]]:
     """(h): the fastest a loop that samples, then trains, could run on the envs whose
     iteration row (g) timed (Spread-3: the tuned example's batch and networks; mpe2 or
-    the numpy MPE). Per aux cycle of K iterations of B env steps (B, K and the limits
-    in seconds from (g)), MAPPG: K*B / (K*B / raw + K * policy limit + aux limit);
-    MAPPO: B / (B / raw + policy limit)."""
+    the numpy MPE). Sampling runs at the faster of the two raw rates of (a) (one env
+    per process, or the runner's envs round-robin: for the numpy MPE its vector env,
+    which the lean runner outruns (a) with). Per aux cycle of K iterations of B env
+    steps (B, K and the limits in seconds from (g)), MAPPG:
+    K*B / (K*B / rate + K * policy limit + aux limit); MAPPO: B / (B / rate + policy
+    limit). Shares are of (a), as the targets are."""
     out = {}
     med = limit["medians"]
     b, k = int(limit["train_batch"]), int(limit["aux_interval"])
     for name, r in envs.items():
-        raw = r.get("sampling", {}).get("raw", {}).get("steps_per_s")
+        s = r.get("sampling", {})
+        raw = s.get("raw", {}).get("steps_per_s")
         spec = ENVS.get(name, {})
         if not raw or spec.get("tuned") != "tuned_examples/mappg_spread.yaml" \
                 or spec.get("env_config", {}).get("N") != 3:
             continue
-        mappo = b / (b / raw + med["policy_plain"])
-        mappg = k * b / (k * b / raw + k * med["policy_plain"] + med["aux_plain"])
+        rate = max(raw, s.get("raw_vec", {}).get("steps_per_s", 0.0))
+        mappo = b / (b / rate + med["policy_plain"])
+        mappg = k * b / (k * b / rate + k * med["policy_plain"] + med["aux_plain"])
         out[name] = {"mappg": mappg, "mappo": mappo, "mappg_over_raw": mappg / raw,
                      "mappo_over_raw": mappo / raw}
     return out
@@ -679,8 +684,9 @@ def tables(results: Dict[str, Any]) -> str:
     if results.get("ceilings"):
         lines.append("")
         lines.append("(h) ceiling of a sample-then-train iteration: env steps/s if sampling ran at "
-                     "the raw rate (a) and both phases at their plain-torch limits (g), nothing "
-                     "else (no GAE pass, no weight sync); against the targets")
+                     "the raw rate (a) (the faster of its two columns) and both phases at their "
+                     "plain-torch limits (g), nothing else (no GAE pass, no weight sync); "
+                     "against the targets")
         lines.append("")
         lines.append("| env | MAPPG ceiling | /(a) | MAPPG (d) | target | MAPPO ceiling | /(a) | "
                      "MAPPO (d) | target |")
@@ -721,12 +727,32 @@ def tables(results: Dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def rerender(path: str) -> int:
+    """--from-json: the tables of a saved run, with (h) computed from its numbers."""
+    if not os.path.isfile(path):
+        print(f"throughput.py: no saved run at {path!r}; give the JSON file a run wrote "
+              "with --json.", file=sys.stderr)
+        return 2
+    with open(path) as f:
+        results = json.load(f)
+    if results.get("phase_limit"):
+        results["ceilings"] = ceilings(results["envs"], results["phase_limit"])
+    results["table_markdown"] = tables(results)
+    print(results["table_markdown"])
+    with open(path, "w") as f:
+        json.dump(results, f, indent=2, default=str)
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--envs", nargs="+", choices=sorted(ENVS), default=None,
                    help="envs to run (default: all; --quick: spread3)")
     p.add_argument("--quick", action="store_true", help="tiny smoke run (< 2 minutes)")
+    p.add_argument("--from-json", default=None, metavar="RUN.json",
+                   help="measure nothing: recompute the ceilings (h) and print the tables of a "
+                        "saved run, writing them back into that file")
     p.add_argument("--repeats", type=int, default=None, help="interleaved repeats of (a)-(c) (3)")
     p.add_argument("--raw-seconds", type=float, default=None, help="seconds per raw measurement (5)")
     p.add_argument("--sample-steps", type=int, default=None,
@@ -738,6 +764,8 @@ def main(argv=None) -> int:
     p.add_argument("--skip-limit", action="store_true", help="leave out (g)")
     p.add_argument("--json", default="throughput.json", help="output file (throughput.json)")
     args = p.parse_args(argv)
+    if args.from_json:
+        return rerender(args.from_json)
     q = args.quick
     args.envs = args.envs or (["spread3"] if q else ["spread3", "spread8", "spread3_numpy",
                                                      "spread8_numpy", "walker"])

@@ -460,6 +460,15 @@ def test_throughput_benchmark_quick_mode(tmp_path):
     assert data["machine"]["cpus"] >= 1 and data["table_markdown"]
     # (h): the sample-then-train ceiling beside the targets.
     assert "(h) ceiling" in proc.stdout and data["ceilings"]["spread3"]["mappo"] > 0
+    # A saved run's tables again, measuring nothing; a wrong path says what to give.
+    script = os.path.join(REPO, "benchmarks", "throughput.py")
+    again = subprocess.run([sys.executable, script, "--from-json", str(out)],
+                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert again.stdout.strip() == data["table_markdown"].strip()
+    missing = subprocess.run([sys.executable, script, "--from-json", str(tmp_path / "nope.json")],
+                             capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert missing.returncode == 2 and "no saved run at" in missing.stderr
 
 
 def test_throughput_ceiling_by_hand():
