@@ -49,6 +49,13 @@ def official_curves(path: Path):
     return steps, np.array([[float(v) for v in r[1:]] for r in body]).T
 
 
+def window_mean(steps, curve, point: int, k: int = 4) -> float:
+    """Mean of ``curve`` over the 2k+1 iterations around ``point`` env steps (the
+    parity issue's 9-iteration means)."""
+    i = int(np.argmin(np.abs(np.asarray(steps) - point)))
+    return float(np.mean(curve[max(0, i - k): i + k + 1]))
+
+
 def spread3_cells(root: Path, study: str):
     """algorithm -> seed -> (env steps, training team returns) of Spread-3 under ``root``."""
     return collect(root, metric="train", finished_only=True)[study]["spread_3"]
@@ -90,8 +97,7 @@ def main() -> None:
                 label=f"official MAPPO, every update (n={o_curves.shape[0]})")
         ax.fill_between(o_steps, o_curves.min(axis=0), o_curves.max(axis=0), color="black", alpha=0.1)
         for point in OFFICIAL:
-            i = int(np.argmin(np.abs(o_steps - point)))
-            official[point] = float(o_mean[max(0, i - 4): i + 5].mean())
+            official[point] = window_mean(o_steps, o_mean, point)
         official_label = f"official MAPPO ({o_curves.shape[0]} seeds, 9 updates)"
     print(f"| env steps | {official_label} | "
           + " | ".join(f"{a} ({len(c)} seeds)" for a, c in cells.items()) + " |")
@@ -103,9 +109,7 @@ def main() -> None:
         ax.plot(steps, mean, label=f"{algo}, this package (n={curves.shape[0]})")
         ax.fill_between(steps, curves.min(axis=0), curves.max(axis=0), alpha=0.2)
         for point in OFFICIAL:
-            # Mean of the 9 iterations around the point, as in the parity issue.
-            i = int(np.argmin(np.abs(np.asarray(steps) - point)))
-            table.setdefault(point, {})[algo] = float(mean[max(0, i - 4): i + 5].mean())
+            table.setdefault(point, {})[algo] = window_mean(steps, mean, point)
     if args.previous is not None:
         prev = spread3_cells(args.previous, args.study)["MAPPO"]
         steps, curves = align([h for _, h in sorted(prev.items())])

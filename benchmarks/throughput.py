@@ -737,11 +737,16 @@ def rerender(path: str) -> int:
         results = json.load(f)
     if results.get("phase_limit"):
         results["ceilings"] = ceilings(results["envs"], results["phase_limit"])
+    publish(results, path)
+    return 0
+
+
+def publish(results: Dict[str, Any], path: str) -> None:
+    """Prints the run's tables and writes the run, tables included, to ``path``."""
     results["table_markdown"] = tables(results)
     print(results["table_markdown"])
     with open(path, "w") as f:
         json.dump(results, f, indent=2, default=str)
-    return 0
 
 
 def main(argv=None) -> int:
@@ -835,12 +840,8 @@ def main(argv=None) -> int:
     results["driver_rss_mb"] = _maxrss_mb()
     results["loadavg_after"] = _loadavg()
     results["seconds"] = time.perf_counter() - t_start
-    table = tables(results)
-    results["table_markdown"] = table
     print()
-    print(table)
-    with open(args.json, "w") as f:
-        json.dump(results, f, indent=2, default=str)
+    publish(results, args.json)
     print(f"\nwrote {args.json}")
     return 0
 

@@ -25,6 +25,11 @@ import sys
 from pathlib import Path
 from typing import Dict, List, Tuple
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from seed_scores import around, histories_of  # noqa: E402  (this folder's scorer of our runs)
+
+from rllib_mappg.experiments.stats import last_k_mean  # noqa: E402
+
 STEPS = re.compile(r"total num timesteps (\d+)/")
 REWARD = re.compile(r"average episode rewards is (-?[\d.]+(?:e-?\d+)?)")
 
@@ -48,11 +53,6 @@ def read_log(path: Path) -> Tuple[List[int], List[float]]:
     return steps, rets
 
 
-def around(steps: List[int], rets: List[float], point: int, k: int = 4) -> float:
-    i = min(range(len(steps)), key=lambda j: abs(steps[j] - point))
-    return statistics.mean(rets[max(0, i - k):i + k + 1])
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("logs", nargs="+", type=Path, help="train_mpe.py stdout logs, one per seed")
@@ -72,24 +72,19 @@ def main(argv=None) -> int:
             first = next(iter(runs.values()))[0]
             for i, s in enumerate(first):
                 w.writerow([s, *(r[1][i] if i < len(r[1]) else "" for r in runs.values())])
-    scores = {name: statistics.mean(r[-10:]) for name, (_, r) in runs.items()}
+    scores = {name: last_k_mean(r, 10) for name, (_, r) in runs.items()}
     print("| run | " + " | ".join(f"{p:,}" for p in args.at) + " | last 10 updates |")
     print("|---|" + "---:|" * (len(args.at) + 1))
     for name, (steps, rets) in runs.items():
         print(f"| {name} (to {steps[-1]:,}) | " + " | ".join(
-            f"{around(steps, rets, p):.1f}" for p in args.at) + f" | {scores[name]:.1f} |")
-    mean_at = [statistics.mean(around(s, r, p) for s, r in runs.values()) for p in args.at]
+            f"{around((steps, rets), p):.1f}" for p in args.at) + f" | {scores[name]:.1f} |")
+    mean_at = [statistics.mean(around(run, p) for run in runs.values()) for p in args.at]
     vals = list(scores.values())
     sd = statistics.stdev(vals) if len(vals) > 1 else float("nan")
     print(f"| mean over {len(runs)} | " + " | ".join(f"{m:.1f}" for m in mean_at)
           + f" | {statistics.mean(vals):.1f} ± {sd:.1f} |")
     if args.against:
         from scipy import stats as sps
-
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from seed_scores import histories_of  # noqa: E402
-
-        from rllib_mappg.experiments.stats import last_k_mean
 
         ours = [last_k_mean(rets, 10) for _, rets in histories_of(args.against).values()]
         t = sps.ttest_ind(vals, ours, equal_var=False)
