@@ -119,18 +119,70 @@ def _first_variant(config: Dict[str, Any]) -> Dict[str, Any]:
     return out
 
 
+def _alternatives(config: Dict[str, Any], prefix: Tuple[str, ...] = ()):
+    """(path, value) for every value a search space may take that ``_first_variant``
+    does not: the other grid values and the samplers' upper bounds."""
+    for key, value in config.items():
+        kind = _sampler_kind(value)
+        path = prefix + (key,)
+        if isinstance(value, dict) and "grid_search" in value:
+            for v in list(value["grid_search"])[1:]:
+                yield path, v
+        elif kind == "choice":
+            for v in list(value[kind])[1:]:
+                yield path, v
+        elif kind is not None:
+            args = value[kind]
+            if not (isinstance(args, list) and len(args) == 2):
+                raise CLIError(f"config.{'.'.join(path)}: {{{kind}: [low, high]}} needs two "
+                               f"numbers, got {args!r}.")
+            yield path, int(args[1]) - 1 if kind == "randint" else args[1]
+        elif isinstance(value, dict):
+            yield from _alternatives(value, path)
+
+
+def _set_path(config: Dict[str, Any], path: Tuple[str, ...], value: Any) -> Dict[str, Any]:
+    out = dict(config)
+    if len(path) == 1:
+        out[path[0]] = value
+    else:
+        out[path[0]] = _set_path(dict(out.get(path[0]) or {}), path[1:], value)
+    return out
+
+
 def validate_experiment(exp: Dict[str, Any]) -> None:
     """Builds and validates the algorithm config in this process, before Tune starts
-    any worker, so that typos and bad values fail fast with a clear message."""
-    algo_cls = _algo_classes()[exp["run"]]
-    config_dict = _first_variant(dict(exp.get("config") or {}))
-    if exp.get("env") is not None:
-        config_dict["env"] = exp["env"]
+    any worker, so that typos and bad values fail fast with a clear message: the
+    first variant of a search space, then each other value a search space may take
+    (one at a time, the rest at their first value). Also checks the stop criteria
+    and puts them in Tune's flat form."""
+    from rllib_mappg.stop_criteria import check_stop
+
     try:
-        config = algo_cls.get_default_config().update_from_dict(config_dict)
-        config.validate()
-    except (ValueError, TypeError, KeyError) as e:
-        raise CLIError(f"Invalid config for {exp['run']}: {e}")
+        exp["stop"] = check_stop(dict(exp.get("stop") or {}))
+    except ValueError as e:
+        raise CLIError(str(e))
+    algo_cls = _algo_classes()[exp["run"]]
+    raw = dict(exp.get("config") or {})
+    first = _first_variant(raw)
+    variants = [((), first)] + [(path, _set_path(first, path, v))
+                                for path, v in _alternatives(raw)]
+    for path, config_dict in variants:
+        if exp.get("env") is not None:
+            config_dict = {**config_dict, "env": exp["env"]}
+        try:
+            config = algo_cls.get_default_config().update_from_dict(config_dict)
+            config.validate()
+        except (ValueError, TypeError, KeyError) as e:
+            where = (f" (search space {'.'.join(path)} = {_get_path(config_dict, path)!r})"
+                     if path else "")
+            raise CLIError(f"Invalid config for {exp['run']}{where}: {e}")
+
+
+def _get_path(config: Dict[str, Any], path: Tuple[str, ...]) -> Any:
+    for key in path:
+        config = config[key]
+    return config
 
 
 def _fmt(value: Any, spec: str = ".1f") -> str:

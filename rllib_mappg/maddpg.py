@@ -32,6 +32,7 @@ from ray.rllib.utils.metrics import (
 from rllib_mappg.callbacks import TeamReturnCallback
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
 from rllib_mappg.algorithm_common import LocalEvaluationMixin, sample_env_steps
+from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
 from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID, MultiAgentEnvConfigMixin
 from rllib_mappg.replay_buffers import (
     JointTransitionBuffer,
@@ -44,6 +45,24 @@ from rllib_mappg.torch.maddpg_torch_rl_module import MADDPG_MODEL_DEFAULTS, madd
 MADDPG_RESULTS = "maddpg"
 #: Algorithm-state key of the replay buffer (with ``store_buffer_in_checkpoints``).
 REPLAY_BUFFER_STATE = "maddpg_replay_buffer"
+
+
+#: Allowed values of MADDPG's own options (RLlib's: ``config_ranges.COMMON_RANGES``).
+MADDPG_RANGES = {
+    "env_steps_per_iteration": Range("int", low=1),
+    "updates_per_iteration": Range("int", low=0),
+    "learning_starts": Range("int", low=0),
+    "replay_buffer_capacity": Range("int", low=1),
+    "store_buffer_in_checkpoints": Range("bool"),
+    "tau": Range("float", low=0, high=1, low_open=True),
+    "reg": Range("float", low=0),
+    "gumbel_temperature": Range("float", low=0, low_open=True),
+    "standardise_rewards": Range("bool"),
+    # The noise's log-std is its log.
+    "exploration_noise_std": Range("float", low=0, low_open=True),
+    "exploration_noise_final_std": Range("float", low=0, low_open=True),
+    "exploration_noise_anneal_timesteps": Range("int", low=1),
+}
 
 
 class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
@@ -159,6 +178,10 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         return self.exploration_noise_std + frac * (
             self.exploration_noise_final_std - self.exploration_noise_std)
 
+    def _memory_sizes(self):
+        # The replay buffer holds each transition's observations and next ones.
+        return int(self.env_steps_per_iteration), 2 * int(self.replay_buffer_capacity)
+
     @override(AlgorithmConfig)
     def validate(self) -> None:
         self._check_unknown_keys()
@@ -169,32 +192,8 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         super().validate()
 
     def _check_maddpg_options(self) -> None:
-        def bad(msg: str) -> None:
-            raise ValueError(f"Invalid MADDPG config: {msg}")
-
-        for key in ("env_steps_per_iteration", "updates_per_iteration",
-                    "train_batch_size_per_learner", "replay_buffer_capacity"):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (
-                    0 if key == "updates_per_iteration" else 1):
-                bad(f"{key} must be an int >= {0 if key == 'updates_per_iteration' else 1}, "
-                    f"got {value!r}.")
-        if isinstance(self.learning_starts, bool) or not isinstance(self.learning_starts, int) \
-                or self.learning_starts < 0:
-            bad(f"learning_starts must be an int >= 0, got {self.learning_starts!r}.")
-        if not 0.0 < float(self.tau) <= 1.0:
-            bad(f"tau must be in (0, 1], got {self.tau}.")
-        if not float(self.gumbel_temperature) > 0:
-            bad(f"gumbel_temperature must be > 0, got {self.gumbel_temperature}.")
-        if float(self.reg) < 0:
-            bad(f"reg must be >= 0, got {self.reg}.")
-        for key in ("exploration_noise_std", "exploration_noise_final_std"):
-            if not float(getattr(self, key)) > 0:
-                bad(f"{key} must be > 0 (the noise's log-std is its log), got "
-                    f"{getattr(self, key)}.")
-        for key in ("standardise_rewards", "store_buffer_in_checkpoints", "share_policy"):
-            if not isinstance(getattr(self, key), bool):
-                bad(f"{key} must be a bool, got {getattr(self, key)!r}.")
+        check_ranges(self, COMMON_RANGES, type(self).__name__)
+        check_ranges(self, MADDPG_RANGES, type(self).__name__)
 
     @override(AlgorithmConfig)
     def get_default_rl_module_spec(self) -> RLModuleSpec:

@@ -31,6 +31,7 @@ from ray.rllib.utils.metrics import (
 from rllib_mappg.callbacks import TeamReturnCallback
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
 from rllib_mappg.algorithm_common import LocalEvaluationMixin, sample_env_steps
+from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
 from rllib_mappg.multi_agent_config import (  # noqa: F401 (re-exported)
     CRITIC_MODULE_ID,
     SHARED_POLICY_ID,
@@ -57,6 +58,31 @@ CRITIC_STATE_IN = "critic_state_in"
 CRITIC_ROWS = "critic_rows"
 #: Top-level key of MAPPG's own per-iteration figures in the result dict.
 MAPPG_RESULTS = "mappg"
+
+#: Allowed values of MAPPG's own options (RLlib's: ``config_ranges.COMMON_RANGES``).
+MAPPG_RANGES = {
+    "lambda_": Range("float", low=0, high=1),
+    "bootstrap_time_limit": Range("bool"),
+    "adam_eps": Range("float", low=0, low_open=True),
+    "clip_param": Range("float", low=0, low_open=True),
+    "vf_clip_param": Range("float", low=0, low_open=True),
+    "use_value_clip": Range("bool"),
+    "use_huber": Range("bool"),
+    "huber_delta": Range("float", low=0, low_open=True),
+    "vf_loss_coeff": Range("float", low=0),
+    "entropy_coeff": Range("float", low=0),
+    "use_aux_phase": Range("bool"),
+    "aux_interval": Range("int", low=1),
+    "aux_epochs": Range("int", low=0),
+    "aux_minibatch_size": Range("int", low=1, none_ok=True),
+    "aux_critic_epochs": Range("int", low=0),
+    "beta_clone": Range("float", low=0),
+    "md_t_start": Range("float", low=0, low_open=True),
+    # The KL weight is 1/t_k.
+    "md_t_end": Range("float", low=0, low_open=True),
+    "md_anneal_timesteps": Range("int", low=1),
+    "aux_lr": Range("float", low=0, none_ok=True),
+}
 
 
 class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
@@ -294,6 +320,11 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
             mode=self.md_anneal,
         )
 
+    def _memory_sizes(self):
+        # The aux phase keeps every policy-phase batch since the last one.
+        batch = int(self.train_batch_size_per_learner)
+        return batch, (int(self.aux_interval) * batch if self.use_aux_phase else 0)
+
     @override(AlgorithmConfig)
     def validate(self) -> None:
         self._check_unknown_keys()
@@ -304,35 +335,18 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         super().validate()
 
     def _check_mappg_options(self) -> None:
-        def bad(msg: str) -> None:
-            raise ValueError(f"Invalid MAPPG config: {msg}")
-
-        if not isinstance(self.bootstrap_time_limit, bool):
-            bad(f"bootstrap_time_limit must be a bool, got {self.bootstrap_time_limit!r}.")
-        if not float(self.adam_eps) > 0:
-            bad(f"adam_eps must be > 0, got {self.adam_eps}.")
-        if int(self.aux_interval) < 1:
-            bad(f"aux_interval (K_aux) must be >= 1, got {self.aux_interval}.")
-        for key in ("aux_epochs", "aux_critic_epochs"):
-            if int(getattr(self, key)) < 0:
-                bad(f"{key} must be >= 0, got {getattr(self, key)}.")
-        if self.aux_kl not in AUX_KL_MODES:
-            bad(f"aux_kl must be one of {AUX_KL_MODES}, got {self.aux_kl!r}.")
-        if self.aux_optimizer not in AUX_OPTIMIZER_MODES:
-            bad(f"aux_optimizer must be one of {AUX_OPTIMIZER_MODES}, got {self.aux_optimizer!r}.")
-        if self.md_anneal not in MD_ANNEAL_MODES:
-            bad(f"md_anneal must be one of {MD_ANNEAL_MODES}, got {self.md_anneal!r}.")
-        if not self.md_t_end > 0:
-            bad(f"md_t_end must be > 0 (the KL weight is 1/t_k), got {self.md_t_end}.")
+        check_ranges(self, COMMON_RANGES, type(self).__name__)
+        check_ranges(self, MAPPG_RANGES, type(self).__name__)
+        for key, modes in (("aux_kl", AUX_KL_MODES), ("aux_optimizer", AUX_OPTIMIZER_MODES),
+                           ("md_anneal", MD_ANNEAL_MODES)):
+            if getattr(self, key) not in modes:
+                raise ValueError(f"Invalid {type(self).__name__}: {key} must be one of "
+                                 f"{modes}, got {getattr(self, key)!r}.")
         if self.md_t_end > self.md_t_start:
-            bad(
-                f"md_t_end ({self.md_t_end}) must be <= md_t_start ({self.md_t_start}): "
-                "t_k anneals downwards."
+            raise ValueError(
+                f"Invalid {type(self).__name__}: md_t_end ({self.md_t_end}) must be <= "
+                f"md_t_start ({self.md_t_start}): t_k anneals downwards."
             )
-        if self.beta_clone < 0:
-            bad(f"beta_clone must be >= 0, got {self.beta_clone}.")
-        if self.aux_minibatch_size is not None and int(self.aux_minibatch_size) < 1:
-            bad(f"aux_minibatch_size must be >= 1 or None, got {self.aux_minibatch_size}.")
 
 
 class MAPPOConfig(MAPPGConfig):

@@ -9,11 +9,18 @@ from __future__ import annotations
 
 import difflib
 import os
+import tracemalloc
 from typing import Any, Dict, Optional, Tuple
 
 import gymnasium as gym
 
 from rllib_mappg.envs import ENV_CREATORS, check_action_space, register_envs
+from rllib_mappg.memory_estimate import (
+    available_bytes,
+    check_trial_fits_memory,
+    estimate_trial_bytes,
+    space_bytes,
+)
 
 #: ModuleID of the one actor that all agents use with ``share_policy=True``.
 SHARED_POLICY_ID = "shared_policy"
@@ -132,15 +139,31 @@ class MultiAgentEnvConfigMixin:
             # in RLlib's IndexError in get_spaces instead of a clear message.
             self._check_env_spaces()
 
+    def _memory_sizes(self) -> Tuple[int, int]:
+        """(env steps of one train batch per learner, env steps each learner keeps
+        across iterations), for the memory estimate. Algorithms that buffer override."""
+        return int(self.train_batch_size_per_learner), 0
+
     def _check_env_spaces(self) -> Tuple[list, Dict[str, gym.Space], Dict[str, gym.Space]]:
-        """Build the env once; its agents and spaces, checked for what the actors need."""
-        env = make_env_instance(self.env, self.env_config)
+        """Build the env once; its agents and spaces, checked for what the actors need
+        and for whether the trial can fit this machine's memory."""
+        tracing = tracemalloc.is_tracing()
+        if not tracing:
+            tracemalloc.start()
+        before = tracemalloc.get_traced_memory()[0]
+        try:
+            env = make_env_instance(self.env, self.env_config)
+            env_bytes = max(0, tracemalloc.get_traced_memory()[0] - before)
+        finally:
+            if not tracing:
+                tracemalloc.stop()
         try:
             agents = list(env.possible_agents)
             obs_spaces = {a: env.get_observation_space(a) for a in agents}
             act_spaces = {a: env.get_action_space(a) for a in agents}
         finally:
             env.close()
+        self._check_resources(obs_spaces, env_bytes)
         algo = getattr(self.algo_class, "__name__", "This algorithm")
         for aid, space in obs_spaces.items():
             if not (isinstance(space, gym.spaces.Dict) and {"obs", "state"} <= set(space.spaces)):
@@ -153,6 +176,34 @@ class MultiAgentEnvConfigMixin:
         for aid, space in act_spaces.items():
             check_action_space(space, aid, f"env {self.env!r}")
         return agents, obs_spaces, act_spaces
+
+    def _check_resources(self, obs_spaces: Dict[str, gym.Space], env_bytes: int) -> None:
+        """Refuses sizes that cannot work: more sub-envs than one iteration's env
+        steps, or a trial whose memory estimate exceeds what this machine has."""
+        name = type(self).__name__
+        sub_envs = max(1, int(self.num_env_runners)) * int(self.num_envs_per_env_runner)
+        steps = int(self.total_train_batch_size)
+        if sub_envs > steps:
+            # Every sub-env steps at least once per sample, so an iteration would
+            # sample sub_envs env steps, not the batch it asks for.
+            raise ValueError(
+                f"Invalid {name}: {sub_envs} sub-envs (num_env_runners x "
+                f"num_envs_per_env_runner) but one iteration samples {steps} env steps; "
+                "every sub-env steps at least once per iteration. Lower "
+                f"num_envs_per_env_runner to at most "
+                f"{max(1, steps // max(1, int(self.num_env_runners)))}."
+            )
+        batch_steps, buffered = self._memory_sizes()
+        per_agent = [space_bytes(s) for s in obs_spaces.values()]
+        estimate = estimate_trial_bytes(
+            agent_obs_bytes=per_agent, batch_env_steps=batch_steps,
+            learner_buffer_env_steps=buffered, num_learners=self.num_learners,
+            num_env_runners=self.num_env_runners,
+            num_envs_per_env_runner=self.num_envs_per_env_runner, env_bytes=env_bytes)
+        what = (f"{len(per_agent)} agents x {max(per_agent, default=0):,} bytes per "
+                f"observation, {batch_steps:,} env steps per batch, {buffered:,} buffered, "
+                f"{sub_envs:,} sub-envs of {env_bytes / 1024:,.0f} KiB")
+        check_trial_fits_memory(estimate, available_bytes(), what=what, name=name)
 
     def _set_policies_from_env(self) -> None:
         """Derive one shared actor or one actor per agent from the env's agents."""
