@@ -4,11 +4,18 @@
 from __future__ import annotations
 
 import logging
-from typing import Any, Dict, List, Sequence, Tuple
+import os
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from ray.rllib.env.env_runner_group import EnvRunnerGroup
 from ray.rllib.utils.metrics import NUM_ENV_STEPS_SAMPLED
 
+from rllib_mappg.checkpoint_manifest import (
+    CheckpointDamagedError,
+    verify_checkpoint,
+    write_manifest,
+)
 from rllib_mappg.envs import EnvOutputError
 
 logger = logging.getLogger(__name__)
@@ -94,3 +101,69 @@ class LocalEvaluationMixin:
             )
         return super().evaluate(parallel_train_future)
 
+
+
+def _local_dir(path: Any, filesystem: Any = None) -> Optional[Path]:
+    """``path`` as a local directory, or None for remote storage (not verified)."""
+    if filesystem is not None and getattr(filesystem, "type_name", None) != "local":
+        return None
+    if not isinstance(path, (str, os.PathLike)):
+        return None
+    if "://" in str(path):
+        return None
+    return Path(os.path.abspath(os.path.expanduser(str(path))))
+
+
+class VerifiedCheckpointMixin:
+    """Checkpoints with a content manifest, checked on every way back in.
+
+    ``save_to_path`` (also what Tune's checkpoints call) writes
+    ``rllib_mappg_manifest.json`` after RLlib's files (``checkpoint_manifest``);
+    ``from_checkpoint`` checks it before RLlib unpickles anything, and
+    ``restore_from_path`` before it loads. Tune's resume (``load_checkpoint``) of
+    a damaged checkpoint restores from the newest intact checkpoint of the same
+    trial instead, with a warning: the iteration counter comes from that
+    checkpoint's state. A checkpoint without a manifest (RLlib's own, or from an
+    older version of this package) loads as before, with a warning.
+
+    Mix in before ``Algorithm``.
+    """
+
+    def save_to_path(self, path=None, *, state=None, filesystem=None, **kwargs) -> str:
+        path = super().save_to_path(path, state=state, filesystem=filesystem, **kwargs)
+        local = _local_dir(path, filesystem)
+        if local is not None and local.is_dir():
+            write_manifest(local, training_iteration=self.training_iteration)
+        return path
+
+    @classmethod
+    def from_checkpoint(cls, path, filesystem=None, **kwargs):
+        _verify_or_warn(_local_dir(path, filesystem))
+        return super().from_checkpoint(path, filesystem, **kwargs)
+
+    def restore_from_path(self, path, *args, **kwargs):
+        local = _local_dir(path, kwargs.get("filesystem"))
+        if local is not None and isinstance(kwargs.get("component"), str):
+            local = local / kwargs["component"]
+        _verify_or_warn(local)
+        return super().restore_from_path(path, *args, **kwargs)
+
+    def load_checkpoint(self, checkpoint_dir: str) -> None:
+        try:
+            verify_checkpoint(checkpoint_dir)
+        except CheckpointDamagedError as e:
+            if e.fallback is None:
+                raise
+            logger.warning("%s Restoring from that one instead.", e)
+            checkpoint_dir = str(e.fallback)
+        super().load_checkpoint(checkpoint_dir)
+
+
+def _verify_or_warn(path: Optional[Path]) -> None:
+    if path is None or not path.exists():
+        return  # RLlib's own error names a missing path
+    if verify_checkpoint(path) is None:
+        logger.warning(
+            "%s has no rllib_mappg_manifest.json (written by RLlib itself or an older "
+            "rllib_mappg): its files cannot be checked for damage. Load only "
+            "checkpoints you trust: they are pickles, and unpickling runs code.", path)

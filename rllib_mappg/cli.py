@@ -18,7 +18,8 @@ from typing import Any, Dict, List, Optional, Tuple
 import yaml
 
 from rllib_mappg.cli_common import CLIError, parse_json_object  # noqa: F401  (CLIError re-exported)
-from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
+from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
+from rllib_mappg.experiments.tune_logs import realign_progress_csv, restore_points, trim_trial_logs
 
 #: Keys of one experiment in a tuned-example file.
 EXPERIMENT_KEYS = ("run", "env", "stop", "config", "num_samples")
@@ -284,7 +285,9 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
         param_space["env"] = exp["env"]
     stop = dict(exp.get("stop") or {})
     storage = os.path.abspath(os.path.expanduser(storage_path))
+    check_storage_path(storage)
     experiment_dir = os.path.join(storage, name)
+    lock_experiment(storage, name)
     if os.path.exists(experiment_dir) and not resume:
         # Tune would mix a new run into the old one's directory; keep what is saved.
         raise CLIError(
@@ -292,6 +295,8 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
             "another --storage-path or experiment name; nothing there was touched."
         )
     ray.init(ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
+    # After ray.init, whose driver setup installs its own SIGTERM handling.
+    _stop_on_sigterm()
     _check_trial_fits(algo_cls, exp)
     num_samples = int(exp.get("num_samples", 1))
     printer = _make_printer()(
@@ -309,10 +314,17 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
     )
     restored: Dict[Path, int] = {}
     if resume and tune.Tuner.can_restore(experiment_dir):
-        restored = trim_logs_to_restore_points(experiment_dir)
-        for trial_dir, iteration in restored.items():
-            where = f"after iteration {iteration}" if iteration else "from scratch (no checkpoint)"
-            print(f"{trial_dir.name}: resuming {where}", flush=True)
+        try:
+            # Every trial's checkpoint is checked before any log row is cut.
+            points = restore_points(experiment_dir)
+        except CheckpointDamagedError as e:
+            raise CLIError(
+                f"{e} Nothing was changed. Start a new run (without --resume, or in "
+                "another --storage-path), or restore the damaged file from a backup.")
+        for trial_dir, (iteration, note) in points.items():
+            trim_trial_logs(trial_dir, iteration)
+            restored[trial_dir] = iteration
+            print(f"{trial_dir.name}: resuming {note}", flush=True)
         tuner = tune.Tuner.restore(experiment_dir, trainable=algo_cls, resume_errored=True)
     else:
         tuner = tune.Tuner(
@@ -333,7 +345,7 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
             f"checkpoint, every --checkpoint-freq iterations).",
             file=sys.stderr,
         )
-        status = 130
+        status = 143 if _SIGTERM_RECEIVED else 130
     for result in results:
         if result.error is not None:
             status = 1
@@ -341,6 +353,75 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
         if result.checkpoint is not None:
             paths.append(result.checkpoint.path)
     return status, paths
+
+
+def check_storage_path(storage: str) -> None:
+    """CLIError unless ``storage`` is a writable directory or can be made one; checked
+    before validation and Ray's start, so a typo costs a second, not a traceback
+    after Ray has started. Creates nothing."""
+    path = Path(storage)
+    for parent in [path, *path.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                raise CLIError(
+                    f"--storage-path {storage}: {parent} is a file, not a directory. "
+                    "Choose a directory (it is created if missing).")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise CLIError(f"--storage-path {storage}: {parent} is not writable by "
+                               "this user. Choose another directory.")
+            return
+
+
+#: Open lock files of this process's experiments (closing one releases its lock).
+_LOCKS: Dict[str, Any] = {}
+
+
+def lock_experiment(storage: str, name: str) -> None:
+    """Holds an exclusive lock on experiment ``name`` under ``storage`` until this
+    process exits, or raises CLIError when another process holds it: two writers
+    would interleave their trials and overwrite each other's Tune state."""
+    import fcntl
+
+    lock_path = os.path.join(storage, f".{name}.lock")
+    if lock_path in _LOCKS:
+        return
+    try:
+        os.makedirs(storage, exist_ok=True)
+    except OSError as e:
+        raise CLIError(f"--storage-path {storage} cannot be created: {e.strerror or e}.")
+    handle = open(lock_path, "a+")
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.seek(0)
+        owner = handle.read().strip() or "another process"
+        handle.close()
+        raise CLIError(
+            f"{os.path.join(storage, name)} is in use by {owner} (lock {lock_path}); "
+            "one experiment directory takes one writer. Wait for it to end, or choose "
+            "another --storage-path or experiment name.")
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"pid {os.getpid()}\n")
+    handle.flush()
+    _LOCKS[lock_path] = handle
+
+
+_SIGTERM_RECEIVED = False
+
+
+def _stop_on_sigterm() -> None:
+    """SIGTERM stops the run as Ctrl+C does (Tune saves the experiment state and the
+    trials' last checkpoints stay registered), then exits 143; by default Ray's
+    driver aborted with a C++ stack dump (exit 134)."""
+    import signal
+
+    def handler(signum, frame):
+        global _SIGTERM_RECEIVED
+        _SIGTERM_RECEIVED = True
+        signal.raise_signal(signal.SIGINT)
+
+    signal.signal(signal.SIGTERM, handler)
 
 
 def _check_trial_fits(algo_cls, exp: Dict[str, Any]) -> None:
@@ -397,6 +478,7 @@ def train_file_experiments(args: argparse.Namespace) -> Dict[str, Dict[str, Any]
 
 
 def cmd_train_file(args: argparse.Namespace) -> int:
+    check_storage_path(os.path.abspath(os.path.expanduser(args.storage_path)))
     experiments = train_file_experiments(args)
     status = 0
     for name, exp in experiments.items():

@@ -100,8 +100,22 @@ def _not_a_checkpoint(p: Path, missing: str) -> ValueError:
     )
 
 
-def _read_checkpoint(path: Any) -> Tuple[Path, type, Any]:
-    """(checkpoint dir, algorithm class, config) of a MAPPG/MAPPO/MADDPG checkpoint."""
+def _verify(p: Path, trust_unverified: bool) -> None:
+    """Checks the checkpoint's manifest before any of its pickles is read."""
+    from rllib_mappg.checkpoint_manifest import MANIFEST_FILE, verify_checkpoint
+
+    if verify_checkpoint(p) is None and not trust_unverified:
+        raise ValueError(
+            f"{p} has no {MANIFEST_FILE}, so its files cannot be checked for damage or "
+            "tampering (checkpoints are pickles: loading one runs code). It was written "
+            "by RLlib itself or an older rllib_mappg. If you trust where it came from, "
+            "pass --trust-unverified (rllib evaluate) or trust_unverified=True."
+        )
+
+
+def _read_checkpoint(path: Any, trust_unverified: bool = False) -> Tuple[Path, type, Any]:
+    """(checkpoint dir, algorithm class, config) of a MAPPG/MAPPO/MADDPG checkpoint,
+    verified against its manifest first (see ``checkpoint_manifest``)."""
     from rllib_mappg.maddpg import MADDPG
     from rllib_mappg.mappg import MAPPG
 
@@ -111,6 +125,7 @@ def _read_checkpoint(path: Any) -> Tuple[Path, type, Any]:
     for name in (_CHECKPOINT_JSON, _CTOR_FILE):
         if not (p / name).is_file():
             raise _not_a_checkpoint(p, name)
+    _verify(p, trust_unverified)
     try:
         meta = json.loads((p / _CHECKPOINT_JSON).read_text())
     except (OSError, ValueError) as e:
@@ -149,19 +164,23 @@ def _read_checkpoint(path: Any) -> Tuple[Path, type, Any]:
     return p, algo_cls, config
 
 
-def load_checkpoint_config(path: Any):
+def load_checkpoint_config(path: Any, *, trust_unverified: bool = False):
     """The :class:`MAPPGConfig` (or ``MAPPOConfig``) stored in an algorithm checkpoint.
 
-    Reads only ``rllib_checkpoint.json`` and ``class_and_ctor_args.pkl``; starts
-    no Ray cluster and builds nothing.
+    Reads only ``rllib_checkpoint.json`` and ``class_and_ctor_args.pkl``, after
+    checking every file against the checkpoint's manifest; starts no Ray cluster
+    and builds nothing. ``trust_unverified`` (False): also read a checkpoint that has
+    no manifest (RLlib's own, or from an older rllib_mappg).
 
     Raises:
         FileNotFoundError: ``path`` does not exist.
         ValueError: ``path`` is not an RLlib algorithm checkpoint directory (the
             message names the missing file), or it is one of another algorithm
-            than MAPPG/MAPPO/MADDPG (the message names that class).
+            than MAPPG/MAPPO/MADDPG (the message names that class), or a file is
+            damaged (``CheckpointDamagedError``, naming it and the checkpoint to
+            fall back to), or it has no manifest and ``trust_unverified`` is False.
     """
-    return _read_checkpoint(path)[2]
+    return _read_checkpoint(path, trust_unverified)[2]
 
 
 def _module_ids(p: Path) -> list[str]:
@@ -179,14 +198,14 @@ def _module_ids(p: Path) -> list[str]:
     return ids
 
 
-def load_actor_modules(path: Any) -> Dict[str, Any]:
+def load_actor_modules(path: Any, *, trust_unverified: bool = False) -> Dict[str, Any]:
     """Every actor module of a MAPPG/MAPPO/MADDPG checkpoint, by module id (critic excluded).
 
     Each one comes from ``RLModule.from_checkpoint(<path>/learner_group/learner/
     rl_module/<module_id>)``, the learner's copy of the weights (the newest ones).
     Needs no Ray cluster. Raises like :func:`load_checkpoint_config`.
     """
-    return _load_modules(_read_checkpoint(path)[0])
+    return _load_modules(_read_checkpoint(path, trust_unverified)[0])
 
 
 def _load_modules(p: Path) -> Dict[str, Any]:
@@ -301,6 +320,7 @@ def evaluate_checkpoint(
     explore: bool = False,
     env_config: Optional[Mapping[str, Any]] = None,
     seed: int = 0,
+    trust_unverified: bool = False,
 ) -> Dict[str, Any]:
     """Runs ``episodes`` full episodes of a MAPPG/MAPPO/MADDPG checkpoint in this process.
 
@@ -314,6 +334,8 @@ def evaluate_checkpoint(
             ``{"max_cycles": 50}``); they must not change the agents' spaces.
         seed: Episode ``i`` resets the env with ``seed + i`` and seeds torch's
             action sampling with ``seed + i``.
+        trust_unverified: also evaluate a checkpoint without a manifest (see
+            :func:`load_checkpoint_config`).
 
     Returns:
         A JSON-serialisable dict: ``checkpoint``, ``algorithm``, ``env``,
@@ -336,7 +358,7 @@ def evaluate_checkpoint(
     if env_config is not None and not isinstance(env_config, Mapping):
         raise ValueError(f"env_config must be a mapping, got {env_config!r}.")
 
-    p, algo_cls, config = _read_checkpoint(path)
+    p, algo_cls, config = _read_checkpoint(path, trust_unverified)
     if config.env is None:
         raise ValueError(f"The config stored in {p} names no env.")
     for attr in ("_env_to_module_connector", "_module_to_env_connector"):
@@ -465,6 +487,10 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Overwrite --output if it exists")
     parser.add_argument("--seed", type=int, default=0,
                         help="Episode i resets the env with seed + i (default 0)")
+    parser.add_argument("--trust-unverified", action="store_true",
+                        help="Also load a checkpoint without rllib_mappg_manifest.json "
+                        "(RLlib's own or an older version's): its pickles run code, so only "
+                        "one you trust")
 
 
 def _is_within(path: Path, root: Path) -> bool:
@@ -503,8 +529,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}.")
     if args.seed < 0:
         raise CLIError(f"--seed must be >= 0, got {args.seed}.")
+    trust = bool(getattr(args, "trust_unverified", False))
     try:
-        ckpt = _read_checkpoint(args.checkpoint)[0]
+        ckpt = _read_checkpoint(args.checkpoint, trust)[0]
     except (FileNotFoundError, ValueError) as e:
         raise CLIError(str(e))
 
@@ -529,7 +556,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     try:
         result = evaluate_checkpoint(
             ckpt, episodes=args.episodes, explore=args.explore,
-            env_config=env_config or None, seed=args.seed,
+            env_config=env_config or None, seed=args.seed, trust_unverified=trust,
         )
     except (FileNotFoundError, ValueError) as e:
         hint = ""

@@ -31,7 +31,11 @@ from ray.rllib.utils.metrics import (
 
 from rllib_mappg.callbacks import TeamReturnCallback
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
-from rllib_mappg.algorithm_common import LocalEvaluationMixin, sample_env_steps
+from rllib_mappg.algorithm_common import (
+    LocalEvaluationMixin,
+    VerifiedCheckpointMixin,
+    sample_env_steps,
+)
 from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
 from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID, MultiAgentEnvConfigMixin
 from rllib_mappg.replay_buffers import (
@@ -251,7 +255,7 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         return spec
 
 
-class MADDPG(LocalEvaluationMixin, Algorithm):
+class MADDPG(VerifiedCheckpointMixin, LocalEvaluationMixin, Algorithm):
     """MADDPG on RLlib's new API stack.
 
     ``training_step``: sample ``env_steps_per_iteration`` env steps with the

@@ -30,7 +30,11 @@ from ray.rllib.utils.metrics import (
 
 from rllib_mappg.callbacks import TeamReturnCallback
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
-from rllib_mappg.algorithm_common import LocalEvaluationMixin, sample_env_steps
+from rllib_mappg.algorithm_common import (
+    LocalEvaluationMixin,
+    VerifiedCheckpointMixin,
+    sample_env_steps,
+)
 from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
 from rllib_mappg.multi_agent_config import (  # noqa: F401 (re-exported)
     CRITIC_MODULE_ID,
@@ -374,7 +378,7 @@ def merge_aux_phase_results(per_learner: list) -> Dict[str, Dict[str, float]]:
     }
 
 
-class MAPPG(LocalEvaluationMixin, Algorithm):
+class MAPPG(VerifiedCheckpointMixin, LocalEvaluationMixin, Algorithm):
     """MAPPG on RLlib's new API stack.
 
     ``training_step``: sample episodes with the multi-agent env runners, run the

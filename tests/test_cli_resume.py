@@ -204,3 +204,131 @@ def test_sigkilled_run_resumes_with_each_iteration_logged_once(tmp_path):
     assert _sequence(rows) == _sequence(ref_rows)
     assert [(int(r["training_iteration"]), float(r["mappg/aux_phase_ran"]),
              float(r["mappg/md_beta"])) for r in csv_rows] == _sequence(ref_rows)
+
+
+def _kill_after(storage: Path, proc: subprocess.Popen, log: Path, min_iter: int) -> int:
+    """SIGKILLs ``proc`` once result.json shows an iteration past ``min_iter`` that
+    is not a checkpoint's; returns that iteration."""
+    deadline = time.monotonic() + 400
+    while True:
+        iters = [r["training_iteration"] for r in _json_rows(_trial_dir(storage))]
+        seen = iters[-1] if iters else 0
+        if seen > min_iter and seen % CKPT_FREQ and seen < STOP_ITERS:
+            break
+        assert proc.poll() is None, "run ended before it could be killed:\n" + log.read_text()[-3000:]
+        assert time.monotonic() < deadline, "no iteration past a checkpoint in time"
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    _end_session(proc)
+    return seen
+
+
+def _module_weights(checkpoint: Path) -> Path:
+    files = sorted(checkpoint.glob("learner_group/learner/rl_module/shared_policy/module_state*"))
+    assert files, sorted(str(p) for p in checkpoint.rglob("*"))
+    return files[0]
+
+
+def test_resume_falls_back_from_a_damaged_checkpoint_and_refuses_when_none_is_intact(tmp_path):
+    exp = tmp_path / "exp.yaml"
+    exp.write_text(EXPERIMENT)
+    storage = tmp_path / "run"
+    first = _start(_command(exp, storage), tmp_path / "first.log")
+    procs = [first]
+    try:
+        seen = _kill_after(storage, first, tmp_path / "first.log", 2 * CKPT_FREQ)
+        trial = _trial_dir(storage)
+        checkpoints = sorted(trial.glob("checkpoint_*"))
+        assert len(checkpoints) >= 2, checkpoints
+        before = (trial / "result.json").read_bytes()
+        # The newest checkpoint truncated, and for now the one before it too.
+        newest, older = _module_weights(checkpoints[-1]), _module_weights(checkpoints[-2])
+        saved = older.read_bytes()
+        for damaged in (newest, older):
+            damaged.write_bytes(damaged.read_bytes()[:10])
+        for c in checkpoints[:-2]:
+            _module_weights(c).write_bytes(b"")
+
+        refused = _start(_command(exp, storage) + ["--resume"], tmp_path / "refused.log")
+        procs.append(refused)
+        assert _wait(refused, 120) == 2
+        message = (tmp_path / "refused.log").read_text()
+        assert f"Checkpoint {checkpoints[-1]} is damaged: " \
+               f"{newest.relative_to(checkpoints[-1])} has 10 bytes" in message, message[-2000:]
+        assert "No intact checkpoint lies beside it" in message and "Nothing was changed" in message
+        assert "Traceback" not in message
+        assert (trial / "result.json").read_bytes() == before  # no row was cut
+
+        older.write_bytes(saved)  # the one before the newest is intact again
+        resumed = _start(_command(exp, storage) + ["--resume"], tmp_path / "resumed.log")
+        procs.append(resumed)
+        code = _wait(resumed, 300)
+        log = (tmp_path / "resumed.log").read_text()
+        assert code == 0, log[-3000:]
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+            _end_session(proc)
+
+    fallback_iter = int(json.loads((checkpoints[-2] / "rllib_mappg_manifest.json").read_text())
+                        ["training_iteration"])
+    assert f"resuming after iteration {fallback_iter}, from {checkpoints[-2].name}: " \
+           f"{checkpoints[-1].name} is damaged" in log, log[-3000:]
+    printed = [int(line.split()[1]) for line in log.splitlines() if line.startswith("iter ")]
+    assert printed == list(range(fallback_iter + 1, STOP_ITERS + 1)), (seen, printed)
+    rows = _json_rows(trial)
+    assert [r["training_iteration"] for r in rows] == list(range(1, STOP_ITERS + 1))
+    assert [int(r["training_iteration"]) for r in _csv_rows(trial)] == list(range(1, STOP_ITERS + 1))
+    # The re-run iterations have the aux cadence and t_k of the first run's.
+    first_rows = [json.loads(line) for line in before.decode().splitlines() if line.strip()]
+    assert _sequence(rows)[: len(first_rows)] == _sequence(first_rows)
+
+
+def test_sigterm_stops_like_ctrl_c_and_the_run_resumes(tmp_path):
+    exp = tmp_path / "exp.yaml"
+    exp.write_text(EXPERIMENT)
+    storage = tmp_path / "run"
+    proc = _start(_command(exp, storage), tmp_path / "first.log")
+    procs = [proc]
+    try:
+        deadline = time.monotonic() + 400
+        while not [r for r in _json_rows(_trial_dir(storage)) if r["training_iteration"] > CKPT_FREQ]:
+            assert proc.poll() is None and time.monotonic() < deadline, \
+                (tmp_path / "first.log").read_text()[-3000:]
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        assert _wait(proc, 120) == 143
+        log = (tmp_path / "first.log").read_text()
+        assert "plus --resume" in log and "Traceback" not in log and "logging.cc" not in log, log[-3000:]
+        resumed = _start(_command(exp, storage) + ["--resume"], tmp_path / "resumed.log")
+        procs.append(resumed)
+        assert _wait(resumed, 300) == 0, (tmp_path / "resumed.log").read_text()[-3000:]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+            _end_session(p)
+    rows = _json_rows(_trial_dir(storage))
+    assert [r["training_iteration"] for r in rows] == list(range(1, STOP_ITERS + 1))
+
+
+def test_a_second_writer_of_one_experiment_is_refused(tmp_path):
+    exp = tmp_path / "exp.yaml"
+    exp.write_text(EXPERIMENT.replace(f"training_iteration: {STOP_ITERS}", "training_iteration: 1000"))
+    storage = tmp_path / "run"
+    first = _start(_command(exp, storage), tmp_path / "first.log")
+    try:
+        deadline = time.monotonic() + 120
+        while not (storage / ".resume-spread.lock").is_file():
+            assert first.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        second = subprocess.run(_command(exp, storage), capture_output=True, text=True,
+                                env=_env(), timeout=120)
+        assert second.returncode == 2
+        assert f"{storage / 'resume-spread'} is in use by pid {first.pid}" in second.stderr, second.stderr
+        assert first.poll() is None  # the first run goes on
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+        _end_session(first)

@@ -21,18 +21,24 @@ RESULT_FILE = "result.json"
 PROGRESS_FILE = "progress.csv"
 
 
-def trim_logs_to_restore_points(experiment_dir: str) -> Dict[Path, int]:
-    """Before ``Tuner.restore``: cuts the result.json and progress.csv of each trial
-    that will run again back to the iteration it restarts after.
+def restore_points(experiment_dir: str) -> Dict[Path, Tuple[int, str]]:
+    """{trial directory: (iteration it restarts after, note)} for each trial that
+    ``Tuner.restore`` runs again, after checking the checkpoint it restores from.
 
-    Tune appends to these files on restore, so the iterations logged between a trial's
-    last checkpoint and the interruption would appear twice. Rows up to the checkpoint
-    are kept. Returns {trial directory: iteration restarted after (0: from scratch)}.
+    A damaged checkpoint (``checkpoint_manifest``) is replaced by the newest intact
+    one of the same trial, as ``VerifiedCheckpointMixin.load_checkpoint`` does inside
+    the trial, and the note says so. Reads and writes nothing else.
+
+    Raises:
+        CheckpointDamagedError: a trial's checkpoint is damaged and no intact one
+            lies beside it (raised before any log is touched).
     """
     from ray.tune import ExperimentAnalysis
     from ray.tune.experiment import Trial
 
-    points: Dict[Path, int] = {}
+    from rllib_mappg.checkpoint_manifest import CheckpointDamagedError, verify_checkpoint
+
+    points: Dict[Path, Tuple[int, str]] = {}
     # The same newest experiment state Tuner.restore reads, so the same checkpoints:
     # a checkpoint written after that state was saved is not restored from.
     for trial in ExperimentAnalysis(experiment_dir).trials:
@@ -41,17 +47,46 @@ def trim_logs_to_restore_points(experiment_dir: str) -> Dict[Path, int]:
         checkpoint = trial.latest_checkpoint_result
         # Trainable.restore takes its iteration count from these metrics.
         iteration = int(checkpoint.metrics.get("training_iteration", 0)) if checkpoint else 0
-        trial_dir = Path(trial.path)
-        result_file = trial_dir / RESULT_FILE
-        if result_file.is_file():
-            text = result_file.read_text()
-            kept = [(line, result) for line, result in _result_rows(text)
-                    if result.get("training_iteration", 0) <= iteration]
-            if "".join(line for line, _ in kept) != text:
-                _replace_file(result_file, "".join(line for line, _ in kept))
-            _rewrite_progress_csv(trial_dir, [result for _, result in kept])
-        points[trial_dir] = iteration
+        note = f"after iteration {iteration}" if iteration else "from scratch (no checkpoint)"
+        if checkpoint is not None:
+            try:
+                verify_checkpoint(checkpoint.checkpoint.path)
+            except CheckpointDamagedError as e:
+                if e.fallback is None or e.fallback_iteration is None:
+                    raise
+                iteration = int(e.fallback_iteration)
+                note = (f"after iteration {iteration}, from {e.fallback.name}: "
+                        f"{e.checkpoint.name} is damaged ({e.file})")
+        points[Path(trial.path)] = (iteration, note)
     return points
+
+
+def trim_logs_to_restore_points(experiment_dir: str) -> Dict[Path, int]:
+    """Before ``Tuner.restore``: cuts the result.json and progress.csv of each trial
+    that will run again back to the iteration it restarts after.
+
+    Tune appends to these files on restore, so the iterations logged between a trial's
+    last checkpoint and the interruption would appear twice. Rows up to the checkpoint
+    are kept. Every trial's checkpoint is checked first (``restore_points``), so a
+    damaged one with nothing to fall back to raises before any row is cut. Returns
+    {trial directory: iteration restarted after (0: from scratch)}.
+    """
+    points = restore_points(experiment_dir)
+    for trial_dir, (iteration, _) in points.items():
+        trim_trial_logs(trial_dir, iteration)
+    return {trial_dir: iteration for trial_dir, (iteration, _) in points.items()}
+
+
+def trim_trial_logs(trial_dir: Path, iteration: int) -> None:
+    """Cuts one trial's result.json and progress.csv to the rows up to ``iteration``."""
+    result_file = trial_dir / RESULT_FILE
+    if result_file.is_file():
+        text = result_file.read_text()
+        kept = [(line, result) for line, result in _result_rows(text)
+                if result.get("training_iteration", 0) <= iteration]
+        if "".join(line for line, _ in kept) != text:
+            _replace_file(result_file, "".join(line for line, _ in kept))
+        _rewrite_progress_csv(trial_dir, [result for _, result in kept])
 
 
 def _result_rows(text: str) -> List[Tuple[str, Dict[str, Any]]]:

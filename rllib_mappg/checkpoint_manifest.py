@@ -1,0 +1,159 @@
+"""A content hash of every file of an algorithm checkpoint, written beside RLlib's files.
+
+RLlib's checkpoint files carry no checksum: a truncated ``module_state.pkl`` fails
+with a bare ``EOFError`` naming no file, and a weights file with flipped bytes loads
+silently and evaluates to a plausible return. Each checkpoint the package's
+algorithms write gets ``rllib_mappg_manifest.json`` (size and SHA-256 of each
+file, and the training iteration it holds); restore, ``from_checkpoint``, Tune's
+resume and ``rllib evaluate`` check it before reading anything, and name the damaged
+file and the newest intact checkpoint beside it to fall back to.
+
+RLlib's own files are left as they are; files added later (Tune's metadata) are
+not listed and not checked.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any, Dict, Optional
+
+MANIFEST_FILE = "rllib_mappg_manifest.json"
+MANIFEST_FORMAT = 1
+#: How far up from a component's directory (``learner_group/learner/rl_module/<id>``)
+#: to look for its checkpoint's manifest.
+_MAX_DEPTH = 6
+
+
+class CheckpointDamagedError(ValueError):
+    """A checkpoint file is missing, truncated or changed since it was written.
+
+    Attributes: ``checkpoint`` (the directory), ``file`` (the damaged file, relative
+    to it), ``fallback`` (the newest intact checkpoint beside it, or None) and
+    ``fallback_iteration``.
+    """
+
+    def __init__(self, checkpoint: Path, file: str, problem: str,
+                 fallback: Optional[Path], fallback_iteration: Optional[int]):
+        self.checkpoint, self.file = checkpoint, file
+        self.fallback, self.fallback_iteration = fallback, fallback_iteration
+        where = (f" The newest intact checkpoint beside it is {fallback} (after iteration "
+                 f"{fallback_iteration})." if fallback else
+                 " No intact checkpoint lies beside it.")
+        super().__init__(f"Checkpoint {checkpoint} is damaged: {file} {problem}.{where}")
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def write_manifest(checkpoint: Any, *, training_iteration: int) -> Path:
+    """Writes the manifest of every file now under ``checkpoint``; returns its path."""
+    root = Path(checkpoint)
+    files: Dict[str, Dict[str, Any]] = {}
+    for path in sorted(root.rglob("*")):
+        if path.is_file() and not path.is_symlink() and path.name != MANIFEST_FILE:
+            rel = path.relative_to(root).as_posix()
+            files[rel] = {"size": path.stat().st_size, "sha256": _sha256(path)}
+    manifest = {"format": MANIFEST_FORMAT, "training_iteration": int(training_iteration),
+                "files": files}
+    target = root / MANIFEST_FILE
+    tmp = root / f".{MANIFEST_FILE}.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, target)
+    return target
+
+
+def _find_manifest(path: Path) -> Optional[Path]:
+    for candidate in [path, *list(path.parents)[:_MAX_DEPTH]]:
+        if (candidate / MANIFEST_FILE).is_file():
+            return candidate
+    return None
+
+
+def _read_manifest(root: Path) -> Dict[str, Any]:
+    try:
+        manifest = json.loads((root / MANIFEST_FILE).read_text())
+        if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
+            raise ValueError("not a manifest")
+        return manifest
+    except (OSError, ValueError):
+        raise CheckpointDamagedError(root, MANIFEST_FILE, "is not readable",
+                                     *_fallback(root)) from None
+
+
+def _problem(root: Path, manifest: Dict[str, Any], under: str = "") -> Optional[tuple]:
+    """(file, problem) of the first damaged file below ``under``, or None."""
+    for rel, entry in sorted(manifest["files"].items()):
+        if under and not (rel == under or rel.startswith(under + "/")):
+            continue
+        path = root / rel
+        if not path.is_file():
+            return rel, "is missing"
+        size = path.stat().st_size
+        if size != entry.get("size"):
+            return rel, f"has {size:,} bytes, {entry.get('size'):,} were written (truncated?)"
+        if _sha256(path) != entry.get("sha256"):
+            return rel, "differs from what was written (its content hash does not match)"
+    return None
+
+
+def is_intact(checkpoint: Any) -> bool:
+    """True if ``checkpoint`` has a manifest and every file in it matches."""
+    root = Path(checkpoint)
+    if not (root / MANIFEST_FILE).is_file():
+        return False
+    try:
+        return _problem(root, _read_manifest(root)) is None
+    except CheckpointDamagedError:
+        return False
+
+
+def manifest_iteration(checkpoint: Any) -> Optional[int]:
+    """The training iteration a checkpoint's manifest records (None: no manifest)."""
+    try:
+        return int(json.loads((Path(checkpoint) / MANIFEST_FILE).read_text())["training_iteration"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _fallback(checkpoint: Path) -> tuple:
+    """(newest intact sibling checkpoint written before ``checkpoint``, its iteration)."""
+    parent = checkpoint.parent
+    if not parent.is_dir():
+        return None, None
+    siblings = sorted(p for p in parent.iterdir()
+                      if p.is_dir() and p.name.startswith("checkpoint_") and p.name < checkpoint.name)
+    for sibling in reversed(siblings):
+        if is_intact(sibling):
+            return sibling, manifest_iteration(sibling)
+    return None, None
+
+
+def verify_checkpoint(path: Any) -> Optional[Dict[str, Any]]:
+    """Checks the files of a checkpoint (or of a component directory inside one)
+    against the checkpoint's manifest.
+
+    Returns the manifest, or None when no manifest covers ``path`` (a checkpoint
+    written by RLlib itself or by an older version of this package: unverified).
+
+    Raises:
+        CheckpointDamagedError: a listed file is missing, has another size or
+            another content hash; the message names it and the fallback.
+    """
+    target = Path(os.path.abspath(os.path.expanduser(str(path))))
+    root = _find_manifest(target)
+    if root is None:
+        return None
+    manifest = _read_manifest(root)
+    under = target.relative_to(root).as_posix() if target != root else ""
+    problem = _problem(root, manifest, under)
+    if problem is not None:
+        raise CheckpointDamagedError(root, problem[0], problem[1], *_fallback(root))
+    return manifest
