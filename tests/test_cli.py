@@ -183,3 +183,62 @@ def test_interrupted_run_exits_130_and_resumes_from_its_checkpoint(tmp_path):
     iters = [int(l.split()[1]) for l in resumed.stdout.splitlines() if l.startswith("iter ")]
     # Continued after its last checkpoint (iteration 1 or 2) instead of starting over.
     assert iters and iters[0] >= 2 and iters[-1] == 4
+
+
+@pytest.mark.parametrize("override,match", [
+    ('{"lr": -1}', "lr must be a finite number >= 0.*got -1"),
+    ('{"gamma": 1.5}', r"gamma must be a finite number in \(0, 1\], got 1.5"),
+    ('{"num_epochs": 0}', "num_epochs must be an int >= 1, got 0"),
+    ('{"minibatch_size": 0}', "minibatch_size must be an int >= 1 \\(or None\\), got 0"),
+    ('{"minibatch_size": -1}', "minibatch_size must be an int >= 1"),
+    ('{"train_batch_size_per_learner": 0}', "train_batch_size_per_learner must be an int >= 1"),
+    ('{"train_batch_size_per_learner": -5}', "train_batch_size_per_learner must be an int >= 1"),
+    ('{"entropy_coeff": "high"}', "entropy_coeff must be a finite number >= 0, got 'high'"),
+    ('{"aux_interval": "four"}', "aux_interval must be an int >= 1, got 'four'"),
+    ('{"lr": {"grid_search": [0.001, -0.5]}}', r"search space lr = -0.5.*lr must be"),
+    ('{"env_config": {"N": 100}, "train_batch_size_per_learner": 3200}', "needs at least [0-9.]+ GiB .*100 agents.*Lower the number of agents"),
+    ('{"num_envs_per_env_runner": 100000}', "100000 sub-envs .* samples 100 env steps"),
+])
+def test_bad_values_exit_2_naming_the_key_before_anything_is_written(tmp_path, capsys, override, match):
+    import re
+
+    storage = tmp_path / "runs"
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY), "--storage-path",
+                         str(storage), "--config", override)
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.startswith("rllib: error:")]
+    assert len(lines) == 1 and re.search(match, lines[0]), err
+    assert "Traceback" not in err
+    assert not storage.exists()
+
+
+@pytest.mark.parametrize("stop,match", [
+    ('{"foo_bar": 1}', "no result holds the key 'foo_bar'"),
+    ('{"training_iteration": -1}', "training_iteration must be > 0"),
+    ('{"training_iteration": 0}', "training_iteration must be > 0"),
+    ('{"env_runners/episode_reward_mean": -50}', "Did you mean 'env_runners/episode_return_mean'"),
+    ('{"training_iteration": "ten"}', "training_iteration must be a finite number"),
+])
+def test_bad_stop_criteria_exit_2(tmp_path, capsys, stop, match):
+    storage = tmp_path / "runs"
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY), "--storage-path",
+                         str(storage), "--stop", stop)
+    assert code == 2 and match in err, err
+    assert not storage.exists()
+
+
+def test_nested_stop_criteria_are_flattened_for_tune():
+    from rllib_mappg.stop_criteria import check_stop
+
+    assert check_stop({"env_runners": {"team_episode_return_mean": -120}, "training_iteration": 5}) \
+        == {"env_runners/team_episode_return_mean": -120, "training_iteration": 5}
+    assert check_stop({"learners/shared_policy/entropy": 0.1}) == {"learners/shared_policy/entropy": 0.1}
+
+
+def test_storage_path_below_a_file_fails_before_ray_starts(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY), "--storage-path",
+                         str(blocker / "runs"))
+    assert code == 2 and f"{blocker} is a file, not a directory" in err, err
+    assert blocker.read_text() == "x"

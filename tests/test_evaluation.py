@@ -149,10 +149,52 @@ def test_bad_paths_say_what_is_wrong(checkpoint, ppo_checkpoint, tmp_path):
         load_checkpoint_config(tmp_path)
     with pytest.raises(ValueError, match=f"inside the checkpoint {re.escape(str(checkpoint))}"):
         load_checkpoint_config(checkpoint / "learner_group")
-    with pytest.raises(ValueError, match="checkpoint of PPO"):
+    # RLlib's own checkpoints have no manifest: read only when trusted.
+    with pytest.raises(ValueError, match="has no rllib_mappg_manifest.json.*trust_unverified=True"):
         load_checkpoint_config(ppo_checkpoint)
     with pytest.raises(ValueError, match="checkpoint of PPO"):
-        evaluate_checkpoint(ppo_checkpoint, episodes=1)
+        load_checkpoint_config(ppo_checkpoint, trust_unverified=True)
+    with pytest.raises(ValueError, match="checkpoint of PPO"):
+        evaluate_checkpoint(ppo_checkpoint, episodes=1, trust_unverified=True)
+
+
+def _damaged_copy(checkpoint, tmp_path, damage):
+    import shutil
+
+    copy = tmp_path / "checkpoint_000001"
+    shutil.copytree(checkpoint, copy)
+    weights = sorted(copy.glob("learner_group/learner/rl_module/shared_policy/module_state*"))[0]
+    data = bytearray(weights.read_bytes())
+    weights.write_bytes(damage(data))
+    return copy, weights.relative_to(copy)
+
+
+@pytest.mark.parametrize("damage,problem", [
+    (lambda data: bytes(data[: len(data) // 2]), "has [0-9,]+ bytes, [0-9,]+ were written \\(truncated\\?\\)"),
+    (lambda data: bytes(data[:-100]) + bytes(b ^ 0xFF for b in data[-100:]),
+     "differs from what was written"),
+], ids=["truncated", "flipped_bytes"])
+def test_damaged_checkpoint_is_refused_naming_the_file_and_the_fallback(
+        checkpoint, tmp_path, capsys, damage, problem):
+    import shutil
+
+    from ray.rllib.algorithms.algorithm import Algorithm
+
+    from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
+
+    intact = tmp_path / "checkpoint_000000"
+    shutil.copytree(checkpoint, intact)
+    damaged, rel = _damaged_copy(checkpoint, tmp_path, damage)
+    code, out, err = run_cli(capsys, damaged)
+    assert code == 2 and not out
+    assert re.search(f"Checkpoint {re.escape(str(damaged))} is damaged: {re.escape(str(rel))} "
+                     f"{problem}.*The newest intact checkpoint beside it is "
+                     f"{re.escape(str(intact))}", err), err
+    for load in (lambda: load_actor_modules(damaged), lambda: Algorithm.from_checkpoint(str(damaged))):
+        with pytest.raises(CheckpointDamagedError, match=re.escape(str(rel))):
+            load()
+    # The intact one beside it evaluates.
+    assert run_cli(capsys, intact)[0] == 0
 
 
 def _box_actor(bias, normalize_actions, clip_actions):
@@ -235,7 +277,8 @@ def test_cli_refuses_to_write_into_the_checkpoint(checkpoint, capsys):
 @pytest.mark.parametrize("argv,match", [
     (["MISSING"], "No such checkpoint"),
     (["TMP"], "not an RLlib algorithm checkpoint: rllib_checkpoint.json is missing"),
-    (["PPO"], "checkpoint of PPO"),
+    (["PPO"], "has no rllib_mappg_manifest.json.*pass --trust-unverified"),
+    (["PPO", "--trust-unverified"], "checkpoint of PPO"),
     (["CKPT", "--env-config", "{max_cycles: 10}"], "--env-config is not valid JSON"),
     (["CKPT", "--env-config", "[1]"], "must be a JSON object"),
     (["CKPT", "--env-config", '{"max_cyles": 10}'], "Unknown env_config key.*max_cyles.*--env-config"),

@@ -218,9 +218,11 @@ def test_rllib_evaluate_runs_a_maddpg_checkpoint(tmp_path):
 
 
 @pytest.mark.parametrize("training,match", [
-    ({"tau": 0.0}, r"tau must be in \(0, 1\]"),
+    ({"tau": 0.0}, r"tau must be a finite number in \(0, 1\], got 0.0"),
     ({"updates_per_iteration": -1}, "updates_per_iteration must be an int >= 0"),
-    ({"exploration_noise_std": 0.0}, "exploration_noise_std must be > 0"),
+    ({"exploration_noise_std": 0.0}, "exploration_noise_std must be a finite number > 0"),
+    ({"replay_buffer_capacity": 0}, "replay_buffer_capacity must be an int >= 1, got 0"),
+    ({"lr": -1e-3}, "lr must be a finite number >= 0"),
 ])
 def test_bad_options_are_rejected_with_what_to_change(training, match):
     with pytest.raises(ValueError, match=match):

@@ -182,15 +182,15 @@ def _no_state_env(cfg):
     "training,match",
     [
         ({"aux_interval": 0}, "aux_interval"),
-        ({"aux_epochs": -1}, "aux_epochs must be >= 0"),
-        ({"aux_critic_epochs": -2}, "aux_critic_epochs must be >= 0"),
+        ({"aux_epochs": -1}, "aux_epochs must be an int >= 0, got -1"),
+        ({"aux_critic_epochs": -2}, "aux_critic_epochs must be an int >= 0, got -2"),
         ({"aux_kl": "reverse"}, "aux_kl must be one of"),
         ({"md_t_start": 0.5, "md_t_end": 0.9}, "md_t_end .* must be <= md_t_start"),
-        ({"md_t_end": 0.0}, "md_t_end must be > 0"),
+        ({"md_t_end": 0.0}, "md_t_end must be a finite number > 0, got 0.0"),
         ({"md_anneal": "cosine"}, "md_anneal must be one of"),
-        ({"adam_eps": 0.0}, "adam_eps must be > 0"),
+        ({"adam_eps": 0.0}, "adam_eps must be a finite number > 0"),
         ({"aux_optimizer": "own"}, "aux_optimizer must be one of"),
-        ({"bootstrap_time_limit": "yes"}, "bootstrap_time_limit must be a bool"),
+        ({"bootstrap_time_limit": "yes"}, "bootstrap_time_limit must be true or false"),
     ],
 )
 def test_bad_aux_options_fail_before_any_worker_starts(training, match):

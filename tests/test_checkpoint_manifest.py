@@ -1,0 +1,67 @@
+"""checkpoint_manifest: written files verify; damage is named with the fallback."""
+
+import json
+
+import pytest
+
+from rllib_mappg.checkpoint_manifest import (
+    MANIFEST_FILE,
+    CheckpointDamagedError,
+    is_intact,
+    manifest_iteration,
+    verify_checkpoint,
+    write_manifest,
+)
+
+
+def make(root, iteration, weights=b"0123456789"):
+    (root / "sub").mkdir(parents=True)
+    (root / "a.pkl").write_bytes(b"abc")
+    (root / "sub" / "w.pkl").write_bytes(weights)
+    write_manifest(root, training_iteration=iteration)
+    return root
+
+
+def test_round_trip_and_later_files_are_ignored(tmp_path):
+    ck = make(tmp_path / "checkpoint_000000", 3)
+    manifest = json.loads((ck / MANIFEST_FILE).read_text())
+    assert set(manifest["files"]) == {"a.pkl", "sub/w.pkl"} and manifest["training_iteration"] == 3
+    (ck / ".metadata.json").write_text("{}")  # Tune's, written after the save
+    assert verify_checkpoint(ck)["training_iteration"] == 3
+    assert verify_checkpoint(ck / "sub") is not None  # a component inside it
+    assert is_intact(ck) and manifest_iteration(ck) == 3
+
+
+def test_no_manifest_is_unverified_not_damaged(tmp_path):
+    (tmp_path / "x").mkdir()
+    assert verify_checkpoint(tmp_path / "x") is None and not is_intact(tmp_path / "x")
+
+
+@pytest.mark.parametrize("damage,problem", [
+    (lambda p: p.write_bytes(b"01234"), "has 5 bytes, 10 were written (truncated?)"),
+    (lambda p: p.write_bytes(b"0123456788"), "differs from what was written"),
+    (lambda p: p.unlink(), "is missing"),
+])
+def test_damage_names_the_file_and_the_newest_intact_sibling(tmp_path, damage, problem):
+    make(tmp_path / "checkpoint_000000", 3)
+    make(tmp_path / "checkpoint_000001", 6)
+    damaged_older = make(tmp_path / "checkpoint_000002", 9)
+    ck = make(tmp_path / "checkpoint_000003", 12)
+    (damaged_older / "a.pkl").write_bytes(b"xyz")
+    damage(ck / "sub" / "w.pkl")
+    with pytest.raises(CheckpointDamagedError) as info:
+        verify_checkpoint(ck)
+    e = info.value
+    assert e.file == "sub/w.pkl" and problem in str(e)
+    assert e.fallback == tmp_path / "checkpoint_000001" and e.fallback_iteration == 6
+    assert str(e).endswith(f"beside it is {tmp_path / 'checkpoint_000001'} (after iteration 6).")
+    # A component elsewhere in the checkpoint is still readable on its own.
+    with pytest.raises(CheckpointDamagedError):
+        verify_checkpoint(ck / "sub")
+
+
+def test_unreadable_manifest_is_damage(tmp_path):
+    ck = make(tmp_path / "checkpoint_000000", 1)
+    (ck / MANIFEST_FILE).write_text("{trunc")
+    with pytest.raises(CheckpointDamagedError, match=f"{MANIFEST_FILE} is not readable. No intact"):
+        verify_checkpoint(ck)

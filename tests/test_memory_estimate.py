@@ -1,0 +1,60 @@
+"""memory_estimate: the lower bound against hand-computed values."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from rllib_mappg.memory_estimate import (
+    LEARNER_BATCH_COPIES,
+    RUNNER_SAMPLE_COPIES,
+    check_trial_fits_memory,
+    estimate_trial_bytes,
+    space_bytes,
+)
+
+
+def test_space_bytes():
+    space = gym.spaces.Dict({"obs": gym.spaces.Box(-1, 1, (18,), np.float32),
+                             "state": gym.spaces.Box(-1, 1, (3, 10), np.float64)})
+    assert space_bytes(space) == 18 * 4 + 30 * 8
+    assert space_bytes(gym.spaces.Discrete(5)) == 8
+
+
+def test_estimate_by_hand():
+    est = estimate_trial_bytes(agent_obs_bytes=[100, 100, 100], batch_env_steps=1000,
+                               learner_buffer_env_steps=4000, num_learners=0,
+                               num_env_runners=2, num_envs_per_env_runner=8, env_bytes=50)
+    step = 300
+    assert LEARNER_BATCH_COPIES == 4 and RUNNER_SAMPLE_COPIES == 2
+    assert est["learner"] == step * (4 * 1000 + 4000)
+    assert est["env_runners"] == 2 * step * 1000 + 2 * 8 * 50
+    assert est["total"] == est["learner"] + est["env_runners"]
+    # Two learners hold two batches; no remote runner still means one local one.
+    two = estimate_trial_bytes(agent_obs_bytes=[300], batch_env_steps=1000,
+                               learner_buffer_env_steps=0, num_learners=2,
+                               num_env_runners=0, num_envs_per_env_runner=8, env_bytes=50)
+    assert two["learner"] == 2 * 300 * 4000 and two["env_runners"] == 2 * 300 * 2000 + 8 * 50
+
+
+def test_refusal_says_what_to_lower():
+    est = {"learner": 30 * 2**30, "env_runners": 2**30, "total": 31 * 2**30}
+    check_trial_fits_memory(est, 32 * 2**30, what="x", name="MAPPGConfig")
+    with pytest.raises(ValueError, match=r"needs at least 31\.0 GiB .*more than the 16\.0 GiB .*env_config N"):
+        check_trial_fits_memory(est, 16 * 2**30, what="x", name="MAPPGConfig")
+
+
+def test_mpe_agent_count_is_bounded_by_memory_not_by_a_fixed_number(monkeypatch):
+    from rllib_mappg import MAPPGConfig
+    import rllib_mappg.multi_agent_config as mac
+
+    def config(n):
+        return MAPPGConfig().environment("mpe", env_config={"scenario": "simple_spread_v3", "N": n})
+
+    config(8).validate()
+    with pytest.raises(ValueError, match="100 agents"):
+        config(100).validate()
+    # The same N=20 that fits here is refused on a machine with 1 GiB available.
+    config(20).validate()
+    monkeypatch.setattr(mac, "available_bytes", lambda: 2**30)
+    with pytest.raises(ValueError, match="more than the 1.0 GiB"):
+        config(20).validate()
