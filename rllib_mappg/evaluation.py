@@ -102,9 +102,22 @@ def _not_a_checkpoint(p: Path, missing: str) -> ValueError:
 
 def _verify(p: Path, trust_unverified: bool) -> None:
     """Checks the checkpoint's manifest before any of its pickles is read."""
-    from rllib_mappg.checkpoint_manifest import MANIFEST_FILE, verify_checkpoint
+    from rllib_mappg.checkpoint_manifest import (
+        MANIFEST_FILE,
+        CheckpointDamagedError,
+        verify_checkpoint,
+    )
 
-    if verify_checkpoint(p) is None and not trust_unverified:
+    try:
+        manifest = verify_checkpoint(p)
+    except CheckpointDamagedError as e:
+        if not trust_unverified:
+            raise
+        # The user vouches for files that changed since they were written (e.g.
+        # edited weights); a truncated one still fails in RLlib's reader.
+        logger.warning("%s Loading it anyway (trust_unverified).", e)
+        return
+    if manifest is None and not trust_unverified:
         raise ValueError(
             f"{p} has no {MANIFEST_FILE}, so its files cannot be checked for damage or "
             "tampering (checkpoints are pickles: loading one runs code). It was written "
@@ -170,7 +183,8 @@ def load_checkpoint_config(path: Any, *, trust_unverified: bool = False):
     Reads only ``rllib_checkpoint.json`` and ``class_and_ctor_args.pkl``, after
     checking every file against the checkpoint's manifest; starts no Ray cluster
     and builds nothing. ``trust_unverified`` (False): also read a checkpoint that has
-    no manifest (RLlib's own, or from an older rllib_mappg).
+    no manifest (RLlib's own, or from an older rllib_mappg), or whose files no longer
+    match it (with a warning).
 
     Raises:
         FileNotFoundError: ``path`` does not exist.
@@ -489,8 +503,8 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Episode i resets the env with seed + i (default 0)")
     parser.add_argument("--trust-unverified", action="store_true",
                         help="Also load a checkpoint without rllib_mappg_manifest.json "
-                        "(RLlib's own or an older version's): its pickles run code, so only "
-                        "one you trust")
+                        "(RLlib's own or an older version's) or one whose files no longer "
+                        "match it: its pickles run code, so only one you trust")
 
 
 def _is_within(path: Path, root: Path) -> bool:

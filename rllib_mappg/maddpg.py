@@ -37,6 +37,7 @@ from rllib_mappg.algorithm_common import (
     sample_env_steps,
 )
 from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
+from rllib_mappg.memory_estimate import space_bytes
 from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID, MultiAgentEnvConfigMixin
 from rllib_mappg.replay_buffers import (
     JointTransitionBuffer,
@@ -182,9 +183,12 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         return self.exploration_noise_std + frac * (
             self.exploration_noise_final_std - self.exploration_noise_std)
 
-    def _memory_sizes(self):
-        # The replay buffer holds each transition's observations and next ones.
-        return int(self.env_steps_per_iteration), 2 * int(self.replay_buffer_capacity)
+    def _memory_sizes(self, obs_spaces):
+        # A joint transition holds every agent's local observation and the global
+        # state once, each also for the next step (JointTransitionBuffer).
+        spaces = list(obs_spaces.values())
+        row = sum(space_bytes(s["obs"]) for s in spaces) + (space_bytes(spaces[0]["state"]) if spaces else 0)
+        return int(self.env_steps_per_iteration), 2 * int(self.replay_buffer_capacity) * row
 
     @override(AlgorithmConfig)
     def validate(self) -> None:

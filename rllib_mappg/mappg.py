@@ -36,6 +36,7 @@ from rllib_mappg.algorithm_common import (
     sample_env_steps,
 )
 from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
+from rllib_mappg.memory_estimate import space_bytes
 from rllib_mappg.multi_agent_config import (  # noqa: F401 (re-exported)
     CRITIC_MODULE_ID,
     SHARED_POLICY_ID,
@@ -324,10 +325,12 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
             mode=self.md_anneal,
         )
 
-    def _memory_sizes(self):
-        # The aux phase keeps every policy-phase batch since the last one.
+    def _memory_sizes(self, obs_spaces):
+        # The aux phase keeps every policy-phase batch since the last one; each
+        # agent's rows carry its observation and the global state.
         batch = int(self.train_batch_size_per_learner)
-        return batch, (int(self.aux_interval) * batch if self.use_aux_phase else 0)
+        step = sum(space_bytes(space) for space in obs_spaces.values())
+        return batch, (int(self.aux_interval) * batch * step if self.use_aux_phase else 0)
 
     @override(AlgorithmConfig)
     def validate(self) -> None:

@@ -42,7 +42,7 @@ def space_bytes(space: gym.Space) -> int:
 
 
 def estimate_trial_bytes(*, agent_obs_bytes: Iterable[int], batch_env_steps: int,
-                         learner_buffer_env_steps: int, num_learners: int,
+                         learner_buffer_bytes: int, num_learners: int,
                          num_env_runners: int, num_envs_per_env_runner: int,
                          env_bytes: int) -> Dict[str, int]:
     """Lower bound of a trial's memory in bytes: {"learner", "env_runners", "total"}.
@@ -51,8 +51,8 @@ def estimate_trial_bytes(*, agent_obs_bytes: Iterable[int], batch_env_steps: int
         agent_obs_bytes: bytes of one observation of each agent (an env step holds
             one per agent).
         batch_env_steps: env steps of one train batch per learner.
-        learner_buffer_env_steps: env steps each learner keeps across iterations
-            (MAPPG's aux buffer, MADDPG's replay buffer; 0 for MAPPO).
+        learner_buffer_bytes: bytes each learner keeps across iterations (MAPPG's
+            aux buffer, MADDPG's replay buffer; 0 for MAPPO).
         num_learners: 0 means one learner in the driver.
         num_env_runners: 0 means one local runner in the driver.
         num_envs_per_env_runner: sub-envs per runner.
@@ -61,8 +61,8 @@ def estimate_trial_bytes(*, agent_obs_bytes: Iterable[int], batch_env_steps: int
     step = int(sum(agent_obs_bytes))
     learners = max(1, int(num_learners))
     runners = max(1, int(num_env_runners))
-    learner = learners * step * (LEARNER_BATCH_COPIES * int(batch_env_steps)
-                                 + int(learner_buffer_env_steps))
+    learner = learners * (step * LEARNER_BATCH_COPIES * int(batch_env_steps)
+                          + int(learner_buffer_bytes))
     env_runners = (RUNNER_SAMPLE_COPIES * step * learners * int(batch_env_steps)
                    + runners * int(num_envs_per_env_runner) * int(env_bytes))
     return {"learner": learner, "env_runners": env_runners, "total": learner + env_runners}

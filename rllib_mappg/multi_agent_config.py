@@ -16,6 +16,7 @@ import gymnasium as gym
 
 from rllib_mappg.envs import ENV_CREATORS, check_action_space, register_envs
 from rllib_mappg.memory_estimate import (
+    GIB,
     available_bytes,
     check_trial_fits_memory,
     estimate_trial_bytes,
@@ -139,9 +140,9 @@ class MultiAgentEnvConfigMixin:
             # in RLlib's IndexError in get_spaces instead of a clear message.
             self._check_env_spaces()
 
-    def _memory_sizes(self) -> Tuple[int, int]:
-        """(env steps of one train batch per learner, env steps each learner keeps
-        across iterations), for the memory estimate. Algorithms that buffer override."""
+    def _memory_sizes(self, obs_spaces: Dict[str, gym.Space]) -> Tuple[int, int]:
+        """(env steps of one train batch per learner, bytes each learner keeps across
+        iterations), for the memory estimate. Algorithms that buffer override."""
         return int(self.train_batch_size_per_learner), 0
 
     def _check_env_spaces(self) -> Tuple[list, Dict[str, gym.Space], Dict[str, gym.Space]]:
@@ -193,15 +194,16 @@ class MultiAgentEnvConfigMixin:
                 f"num_envs_per_env_runner to at most "
                 f"{max(1, steps // max(1, int(self.num_env_runners)))}."
             )
-        batch_steps, buffered = self._memory_sizes()
+        batch_steps, buffered = self._memory_sizes(obs_spaces)
         per_agent = [space_bytes(s) for s in obs_spaces.values()]
         estimate = estimate_trial_bytes(
             agent_obs_bytes=per_agent, batch_env_steps=batch_steps,
-            learner_buffer_env_steps=buffered, num_learners=self.num_learners,
+            learner_buffer_bytes=buffered, num_learners=self.num_learners,
             num_env_runners=self.num_env_runners,
             num_envs_per_env_runner=self.num_envs_per_env_runner, env_bytes=env_bytes)
         what = (f"{len(per_agent)} agents x {max(per_agent, default=0):,} bytes per "
-                f"observation, {batch_steps:,} env steps per batch, {buffered:,} buffered, "
+                f"observation, {batch_steps:,} env steps per batch, "
+                f"{buffered / GIB:.1f} GiB buffered, "
                 f"{sub_envs:,} sub-envs of {env_bytes / 1024:,.0f} KiB")
         check_trial_fits_memory(estimate, available_bytes(), what=what, name=name)
 

@@ -197,6 +197,22 @@ def test_damaged_checkpoint_is_refused_naming_the_file_and_the_fallback(
     assert run_cli(capsys, intact)[0] == 0
 
 
+def test_trust_unverified_evaluates_changed_weights(checkpoint, tmp_path, capsys):
+    # A user who edited the weights on purpose vouches for them with the flag.
+    import pickle
+
+    def edit(data):
+        state = pickle.loads(bytes(data))
+        first = next(iter(state))
+        state[first] = state[first] + 0.01
+        return pickle.dumps(state)
+
+    damaged, _ = _damaged_copy(checkpoint, tmp_path, edit)
+    assert run_cli(capsys, damaged)[0] == 2
+    code, out, err = run_cli(capsys, damaged, "--trust-unverified", "--episodes", "1")
+    assert code == 0 and "team return" in out, err
+
+
 def _box_actor(bias, normalize_actions, clip_actions):
     obs_space = gym.spaces.Dict({"obs": gym.spaces.Box(-1, 1, (3,), np.float32),
                                  "state": gym.spaces.Box(-1, 1, (5,), np.float32)})

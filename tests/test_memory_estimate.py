@@ -22,7 +22,7 @@ def test_space_bytes():
 
 def test_estimate_by_hand():
     est = estimate_trial_bytes(agent_obs_bytes=[100, 100, 100], batch_env_steps=1000,
-                               learner_buffer_env_steps=4000, num_learners=0,
+                               learner_buffer_bytes=4000 * 300, num_learners=0,
                                num_env_runners=2, num_envs_per_env_runner=8, env_bytes=50)
     step = 300
     assert LEARNER_BATCH_COPIES == 4 and RUNNER_SAMPLE_COPIES == 2
@@ -31,7 +31,7 @@ def test_estimate_by_hand():
     assert est["total"] == est["learner"] + est["env_runners"]
     # Two learners hold two batches; no remote runner still means one local one.
     two = estimate_trial_bytes(agent_obs_bytes=[300], batch_env_steps=1000,
-                               learner_buffer_env_steps=0, num_learners=2,
+                               learner_buffer_bytes=0, num_learners=2,
                                num_env_runners=0, num_envs_per_env_runner=8, env_bytes=50)
     assert two["learner"] == 2 * 300 * 4000 and two["env_runners"] == 2 * 300 * 2000 + 8 * 50
 
@@ -58,3 +58,20 @@ def test_mpe_agent_count_is_bounded_by_memory_not_by_a_fixed_number(monkeypatch)
     monkeypatch.setattr(mac, "available_bytes", lambda: 2**30)
     with pytest.raises(ValueError, match="more than the 1.0 GiB"):
         config(20).validate()
+
+
+def test_maddpg_buffer_counts_the_state_once_per_transition():
+    from rllib_mappg import MADDPGConfig
+
+    config = MADDPGConfig().environment("mpe", env_config={"scenario": "simple_spread_v3", "N": 8})
+    config.validate()  # Spread-8 with the default 1.25M-transition buffer fits
+    from rllib_mappg.envs import make_env
+
+    env = make_env("mpe", {"scenario": "simple_spread_v3", "N": 8})
+    spaces = {a: env.get_observation_space(a) for a in env.possible_agents}
+    env.close()
+    local = space_bytes(spaces["agent_0"]["obs"])
+    state = space_bytes(spaces["agent_0"]["state"])
+    steps, buffered = config._memory_sizes(spaces)
+    assert steps == config.env_steps_per_iteration
+    assert buffered == 2 * config.replay_buffer_capacity * (8 * local + state)

@@ -114,7 +114,7 @@ def test_time_in_state_appends_elapsed_fraction_of_the_limit():
 
 
 def test_bootstrap_time_limit_must_be_a_bool():
-    with pytest.raises(ValueError, match="bootstrap_time_limit must be a bool"):
+    with pytest.raises(ValueError, match="bootstrap_time_limit must be true or false"):
         tiny(bootstrap_time_limit="no").validate()
 
 

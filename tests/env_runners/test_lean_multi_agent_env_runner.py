@@ -366,9 +366,9 @@ def test_config_switches_runner_and_training_matches_stock():
                     TEAM_RETURN_KEY):
             assert r_lean["env_runners"][key] == pytest.approx(r_stock["env_runners"][key]), key
     assert results[True][-1]["mappg"]["aux_phase_ran"] == 1.0
-    with pytest.raises(ValueError, match="use_lean_env_runner must be a bool"):
+    with pytest.raises(ValueError, match="use_lean_env_runner must be true or false"):
         tiny(use_lean_env_runner="yes").validate()
-    with pytest.raises(ValueError, match="torch_threads_per_learner must be None, \"auto\" or an int"):
+    with pytest.raises(ValueError, match="torch_threads_per_learner must be an int >= 1 \\(or 'auto' or None\\)"):
         tiny(torch_threads_per_learner=0).validate()
     # Any other env_runner_cls is left alone.
     custom = type("CustomRunner", (LeanMultiAgentEnvRunner,), {})

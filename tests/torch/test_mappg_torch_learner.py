@@ -177,5 +177,5 @@ def test_auto_learner_threads_count_the_cpus_reserved_for_updates(monkeypatch):
     for explicit in (3, None):
         assert learner_torch_threads(MAPPGConfig().training(torch_threads_per_learner=explicit)) == explicit
     assert MADDPGConfig().torch_threads_per_learner == 1
-    with pytest.raises(ValueError, match='torch_threads_per_learner must be None, "auto" or an int'):
+    with pytest.raises(ValueError, match=r"torch_threads_per_learner must be an int >= 1 \(or 'auto' or None\)"):
         MAPPGConfig().environment("mpe").training(torch_threads_per_learner="two").validate()
