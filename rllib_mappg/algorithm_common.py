@@ -12,7 +12,9 @@ from ray.rllib.env.env_runner_group import EnvRunnerGroup
 from ray.rllib.utils.metrics import NUM_ENV_STEPS_SAMPLED
 
 from rllib_mappg.checkpoint_manifest import (
+    RESTORE_MARKER,
     CheckpointDamagedError,
+    is_intact,
     verify_checkpoint,
     write_manifest,
 )
@@ -149,6 +151,17 @@ class VerifiedCheckpointMixin:
         return super().restore_from_path(path, *args, **kwargs)
 
     def load_checkpoint(self, checkpoint_dir: str) -> None:
+        # A resume (tune_logs.restore_points) may have chosen another checkpoint of
+        # this trial than the one Tune registered: a newer complete one, or an
+        # intact one in place of a damaged one.
+        marker = Path(checkpoint_dir).parent / RESTORE_MARKER
+        if marker.is_file():
+            chosen = marker.parent / marker.read_text().strip()
+            marker.unlink()
+            if chosen.name.startswith("checkpoint_") and is_intact(chosen):
+                logger.warning("Restoring from %s instead of %s, as the resume chose.",
+                               chosen, checkpoint_dir)
+                checkpoint_dir = str(chosen)
         try:
             verify_checkpoint(checkpoint_dir)
         except CheckpointDamagedError as e:

@@ -31,13 +31,13 @@ class CheckpointDamagedError(ValueError):
     """A checkpoint file is missing, truncated or changed since it was written.
 
     Attributes: ``checkpoint`` (the directory), ``file`` (the damaged file, relative
-    to it), ``fallback`` (the newest intact checkpoint beside it, or None) and
+    to it), ``problem`` (what is wrong with it), ``fallback`` (the newest intact checkpoint beside it, or None) and
     ``fallback_iteration``.
     """
 
     def __init__(self, checkpoint: Path, file: str, problem: str,
                  fallback: Optional[Path], fallback_iteration: Optional[int]):
-        self.checkpoint, self.file = checkpoint, file
+        self.checkpoint, self.file, self.problem = checkpoint, file, problem
         self.fallback, self.fallback_iteration = fallback, fallback_iteration
         where = (f" The newest intact checkpoint beside it is {fallback} (after iteration "
                  f"{fallback_iteration})." if fallback else
@@ -124,16 +124,22 @@ def manifest_iteration(checkpoint: Any) -> Optional[int]:
 
 
 def _fallback(checkpoint: Path) -> tuple:
-    """(newest intact sibling checkpoint written before ``checkpoint``, its iteration)."""
+    """(the intact sibling checkpoint of the highest iteration, that iteration).
+
+    By the manifests' iterations, not by name: after a resume Tune numbers new
+    checkpoints on from the one it restored, so names need not follow iterations.
+    """
     parent = checkpoint.parent
     if not parent.is_dir():
         return None, None
-    siblings = sorted(p for p in parent.iterdir()
-                      if p.is_dir() and p.name.startswith("checkpoint_") and p.name < checkpoint.name)
-    for sibling in reversed(siblings):
-        if is_intact(sibling):
-            return sibling, manifest_iteration(sibling)
-    return None, None
+    best = (None, None)
+    for sibling in sorted(parent.glob("checkpoint_*")):
+        if sibling == checkpoint or not sibling.is_dir():
+            continue
+        it = manifest_iteration(sibling)
+        if it is not None and (best[1] is None or it > best[1]) and is_intact(sibling):
+            best = (sibling, it)
+    return best
 
 
 def verify_checkpoint(path: Any) -> Optional[Dict[str, Any]]:
@@ -157,3 +163,52 @@ def verify_checkpoint(path: Any) -> Optional[Dict[str, Any]]:
     if problem is not None:
         raise CheckpointDamagedError(root, problem[0], problem[1], *_fallback(root))
     return manifest
+
+
+#: File a resume leaves in a trial directory naming the checkpoint the trial is to
+#: restore from, when that is not the one Tune's experiment state registered.
+RESTORE_MARKER = ".rllib_mappg_restore_from"
+
+
+def choose_restore_checkpoint(trial_dir: Path, registered: Optional[Path],
+                              registered_iteration: int, last_logged: int) -> tuple:
+    """(checkpoint, iteration, note) a resumed trial should restore from.
+
+    Tune restores from the checkpoint its experiment state registered. That one may
+    be damaged, or older than a complete checkpoint written after the state was last
+    saved (a kill between the two). The newest intact checkpoint of the trial wins
+    if it is newer than the registered one or the registered one is damaged, as
+    long as its iteration is logged in result.json (else its iterations would be
+    missing from the logs). ``registered`` None: Tune starts the trial over, and so
+    do we.
+
+    Raises:
+        CheckpointDamagedError: the registered checkpoint is damaged and nothing
+            intact can replace it.
+    """
+    if registered is None:
+        return None, 0, "from scratch (no checkpoint)"
+    damage: Optional[CheckpointDamagedError] = None
+    try:
+        verify_checkpoint(registered)
+    except CheckpointDamagedError as e:
+        damage = e
+    best = None
+    for path in sorted(trial_dir.glob("checkpoint_*")):
+        it = manifest_iteration(path)
+        if it is not None and it <= last_logged and (best is None or it > best[1]) \
+                and is_intact(path):
+            best = (path, it)
+    if damage is not None:
+        if best is None:
+            raise CheckpointDamagedError(damage.checkpoint, damage.file, damage.problem,
+                                         None, None)
+        return best[0], best[1], (f"after iteration {best[1]}, from {best[0].name}: "
+                                  f"{registered.name} is damaged ({damage.file})")
+    if best is not None and best[1] > registered_iteration:
+        return best[0], best[1], (f"after iteration {best[1]}, from {best[0].name} (written "
+                                  f"after {registered.name}, which the experiment state "
+                                  "registered last)")
+    return registered, registered_iteration, (f"after iteration {registered_iteration}"
+                                              if registered_iteration else
+                                              "from scratch (no checkpoint)")

@@ -514,6 +514,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     root = Path(args.storage_path or f"./results/{args.profile}")
     try:
         failed = run_studies(studies, root, printer=_make_printer()(many_trials=True))
+    except CheckpointDamagedError as e:
+        raise CLIError(f"{e} Nothing was changed; move that cell's folder aside to run it again.")
     except ValueError as e:
         raise CLIError(f"Invalid reproduction config: {e}")
     metrics = {study.metric for study in studies}

@@ -65,3 +65,23 @@ def test_unreadable_manifest_is_damage(tmp_path):
     (ck / MANIFEST_FILE).write_text("{trunc")
     with pytest.raises(CheckpointDamagedError, match=f"{MANIFEST_FILE} is not readable. No intact"):
         verify_checkpoint(ck)
+
+
+def test_resume_takes_a_newer_complete_checkpoint_only_if_its_iterations_are_logged(tmp_path):
+    from rllib_mappg.checkpoint_manifest import choose_restore_checkpoint
+
+    registered = make(tmp_path / "checkpoint_000000", 3)
+    newer = make(tmp_path / "checkpoint_000001", 6)
+    # Written after Tune last saved its state, and logged: restore from it.
+    chosen, it, note = choose_restore_checkpoint(tmp_path, registered, 3, last_logged=7)
+    assert (chosen, it) == (newer, 6) and "written after checkpoint_000000" in note
+    # Its iterations are not in result.json: keep the registered one, re-run them.
+    assert choose_restore_checkpoint(tmp_path, registered, 3, last_logged=5)[:2] == (registered, 3)
+    # No registered checkpoint: Tune starts over.
+    assert choose_restore_checkpoint(tmp_path, None, 0, last_logged=7)[:2] == (None, 0)
+    # The registered one damaged, and the newer one not logged: nothing to fall back to.
+    (registered / "a.pkl").write_bytes(b"ab")
+    with pytest.raises(CheckpointDamagedError, match="No intact checkpoint"):
+        choose_restore_checkpoint(tmp_path, registered, 3, last_logged=5)
+    chosen, it, note = choose_restore_checkpoint(tmp_path, registered, 3, last_logged=6)
+    assert (chosen, it) == (newer, 6) and "checkpoint_000000 is damaged (a.pkl)" in note

@@ -25,39 +25,45 @@ def restore_points(experiment_dir: str) -> Dict[Path, Tuple[int, str]]:
     """{trial directory: (iteration it restarts after, note)} for each trial that
     ``Tuner.restore`` runs again, after checking the checkpoint it restores from.
 
-    A damaged checkpoint (``checkpoint_manifest``) is replaced by the newest intact
-    one of the same trial, as ``VerifiedCheckpointMixin.load_checkpoint`` does inside
-    the trial, and the note says so. Reads and writes nothing else.
+    ``checkpoint_manifest.choose_restore_checkpoint`` picks the checkpoint: the
+    registered one, or the newest intact one of the trial where the registered one
+    is damaged or older than a complete checkpoint written after Tune last saved its
+    state. Where that is not the registered one, a ``RESTORE_MARKER`` file in the
+    trial directory names it for ``VerifiedCheckpointMixin.load_checkpoint`` (inside
+    the trial); the note says which it is. Writes nothing else.
 
     Raises:
         CheckpointDamagedError: a trial's checkpoint is damaged and no intact one
-            lies beside it (raised before any log is touched).
+            lies beside it (raised before any log or marker is written).
     """
     from ray.tune import ExperimentAnalysis
     from ray.tune.experiment import Trial
 
-    from rllib_mappg.checkpoint_manifest import CheckpointDamagedError, verify_checkpoint
+    from rllib_mappg.checkpoint_manifest import RESTORE_MARKER, choose_restore_checkpoint
 
-    points: Dict[Path, Tuple[int, str]] = {}
-    # The same newest experiment state Tuner.restore reads, so the same checkpoints:
-    # a checkpoint written after that state was saved is not restored from.
+    plans = []
+    # The same newest experiment state Tuner.restore reads, so the same checkpoints.
     for trial in ExperimentAnalysis(experiment_dir).trials:
         if trial.status == Trial.TERMINATED:
             continue  # not run again, its files stay as they are
         checkpoint = trial.latest_checkpoint_result
         # Trainable.restore takes its iteration count from these metrics.
         iteration = int(checkpoint.metrics.get("training_iteration", 0)) if checkpoint else 0
-        note = f"after iteration {iteration}" if iteration else "from scratch (no checkpoint)"
-        if checkpoint is not None:
-            try:
-                verify_checkpoint(checkpoint.checkpoint.path)
-            except CheckpointDamagedError as e:
-                if e.fallback is None or e.fallback_iteration is None:
-                    raise
-                iteration = int(e.fallback_iteration)
-                note = (f"after iteration {iteration}, from {e.fallback.name}: "
-                        f"{e.checkpoint.name} is damaged ({e.file})")
-        points[Path(trial.path)] = (iteration, note)
+        trial_dir = Path(trial.path)
+        registered = Path(checkpoint.checkpoint.path) if checkpoint else None
+        logged = [r.get("training_iteration", 0) for _, r in _result_rows(
+            (trial_dir / RESULT_FILE).read_text())] if (trial_dir / RESULT_FILE).is_file() else []
+        chosen, iteration, note = choose_restore_checkpoint(
+            trial_dir, registered, iteration, max(logged, default=0))
+        plans.append((trial_dir, registered, chosen, iteration, note))
+    points: Dict[Path, Tuple[int, str]] = {}
+    for trial_dir, registered, chosen, iteration, note in plans:
+        marker = trial_dir / RESTORE_MARKER
+        if chosen is not None and chosen != registered:
+            marker.write_text(chosen.name + "\n")
+        elif marker.exists():
+            marker.unlink()
+        points[trial_dir] = (iteration, note)
     return points
 
 
