@@ -495,3 +495,9 @@ def test_evaluate_a_checkpoint_trained_with_remote_env_runners(env, env_config, 
         env_results = result["env_runners"]
         assert np.isfinite(env_results[TEAM_RETURN_KEY])
         assert env_results["num_episodes"] >= (3 if user_eval else 1)
+
+
+def test_relative_checkpoint_paths_work(checkpoint, monkeypatch, capsys):
+    monkeypatch.chdir(checkpoint.parent)
+    code, out, err = run_cli(capsys, os.path.join(".", checkpoint.name), "--episodes", "1")
+    assert code == 0 and str(checkpoint) in out, err
