@@ -499,5 +499,5 @@ def test_evaluate_a_checkpoint_trained_with_remote_env_runners(env, env_config, 
 
 def test_relative_checkpoint_paths_work(checkpoint, monkeypatch, capsys):
     monkeypatch.chdir(checkpoint.parent)
-    code, out, err = run_cli(capsys, os.path.join(".", checkpoint.name), "--episodes", "1")
+    code, out, err = run_cli(capsys, f"./{checkpoint.name}", "--episodes", "1")
     assert code == 0 and str(checkpoint) in out, err
