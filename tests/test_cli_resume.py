@@ -140,6 +140,19 @@ def _csv_rows(trial: Path) -> List[Dict[str, str]]:
     return [dict(zip(header, row)) for row in rows]
 
 
+def _end_all(procs: List[subprocess.Popen]) -> None:
+    for proc in procs:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        _end_session(proc)
+
+
+def _experiment_file(tmp_path: Path) -> Path:
+    exp = tmp_path / "exp.yaml"
+    exp.write_text(EXPERIMENT)
+    return exp
+
+
 def _wait(proc: subprocess.Popen, timeout: float) -> int:
     try:
         return proc.wait(timeout=timeout)
@@ -181,10 +194,7 @@ def test_sigkilled_run_resumes_with_each_iteration_logged_once(tmp_path):
         assert code == 0, log[-3000:]
         assert _wait(reference, 300) == 0, (tmp_path / "reference.log").read_text()[-3000:]
     finally:
-        for proc in procs:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-            _end_session(proc)
+        _end_all(procs)
 
     # Continued after the last checkpoint before the kill rather than starting over.
     printed = [int(line.split()[1]) for line in log.splitlines() if line.startswith("iter ")]
@@ -230,8 +240,7 @@ def _module_weights(checkpoint: Path) -> Path:
 
 
 def test_resume_falls_back_from_a_damaged_checkpoint_and_refuses_when_none_is_intact(tmp_path):
-    exp = tmp_path / "exp.yaml"
-    exp.write_text(EXPERIMENT)
+    exp = _experiment_file(tmp_path)
     storage = tmp_path / "run"
     first = _start(_command(exp, storage), tmp_path / "first.log")
     procs = [first]
@@ -266,10 +275,7 @@ def test_resume_falls_back_from_a_damaged_checkpoint_and_refuses_when_none_is_in
         log = (tmp_path / "resumed.log").read_text()
         assert code == 0, log[-3000:]
     finally:
-        for proc in procs:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-            _end_session(proc)
+        _end_all(procs)
 
     fallback_iter = int(json.loads((checkpoints[-2] / "rllib_mappg_manifest.json").read_text())
                         ["training_iteration"])
@@ -286,8 +292,7 @@ def test_resume_falls_back_from_a_damaged_checkpoint_and_refuses_when_none_is_in
 
 
 def test_sigterm_stops_like_ctrl_c_and_the_run_resumes(tmp_path):
-    exp = tmp_path / "exp.yaml"
-    exp.write_text(EXPERIMENT)
+    exp = _experiment_file(tmp_path)
     storage = tmp_path / "run"
     proc = _start(_command(exp, storage), tmp_path / "first.log")
     procs = [proc]
@@ -305,10 +310,7 @@ def test_sigterm_stops_like_ctrl_c_and_the_run_resumes(tmp_path):
         procs.append(resumed)
         assert _wait(resumed, 300) == 0, (tmp_path / "resumed.log").read_text()[-3000:]
     finally:
-        for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGKILL)
-            _end_session(p)
+        _end_all(procs)
     rows = _json_rows(_trial_dir(storage))
     assert [r["training_iteration"] for r in rows] == list(range(1, STOP_ITERS + 1))
 
