@@ -104,7 +104,6 @@ class LocalEvaluationMixin:
         return super().evaluate(parallel_train_future)
 
 
-
 def _local_dir(path: Any, filesystem: Any = None) -> Optional[Path]:
     """``path`` as a local directory, or None for remote storage (not verified)."""
     if filesystem is not None and getattr(filesystem, "type_name", None) != "local":
@@ -122,11 +121,12 @@ class VerifiedCheckpointMixin:
     ``save_to_path`` (also what Tune's checkpoints call) writes
     ``rllib_mappg_manifest.json`` after RLlib's files (``checkpoint_manifest``);
     ``from_checkpoint`` checks it before RLlib unpickles anything, and
-    ``restore_from_path`` before it loads. Tune's resume (``load_checkpoint``) of
-    a damaged checkpoint restores from the newest intact checkpoint of the same
-    trial instead, with a warning: the iteration counter comes from that
-    checkpoint's state. A checkpoint without a manifest (RLlib's own, or from an
-    older version of this package) loads as before, with a warning.
+    ``restore_from_path`` before it loads. Tune's resume (``load_checkpoint``)
+    restores from the checkpoint ``--resume`` chose (``tune_logs.restore_points``),
+    and from the newest intact checkpoint of the trial in place of a damaged one,
+    with a warning: the iteration counter comes from the restored state. A
+    checkpoint without a manifest (RLlib's own, or from an older version of this
+    package) loads as before, with a warning.
 
     Mix in before ``Algorithm``.
     """

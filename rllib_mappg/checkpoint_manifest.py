@@ -107,12 +107,7 @@ def _problem(root: Path, manifest: Dict[str, Any], under: str = "") -> Optional[
 def is_intact(checkpoint: Any) -> bool:
     """True if ``checkpoint`` has a manifest and every file in it matches."""
     root = Path(checkpoint)
-    if not (root / MANIFEST_FILE).is_file():
-        return False
-    try:
-        return _problem(root, _read_manifest(root)) is None
-    except CheckpointDamagedError:
-        return False
+    return (root / MANIFEST_FILE).is_file() and _damage(root) is None
 
 
 def manifest_iteration(checkpoint: Any) -> Optional[int]:
@@ -188,23 +183,18 @@ def choose_restore_checkpoint(trial_dir: Path, registered: Optional[Path],
     """
     if registered is None:
         return None, 0, "from scratch (no checkpoint)"
-    damage: Optional[CheckpointDamagedError] = None
-    try:
-        verify_checkpoint(registered)
-    except CheckpointDamagedError as e:
-        damage = e
-    best = None
-    for path in sorted(trial_dir.glob("checkpoint_*")):
-        it = manifest_iteration(path)
-        if it is not None and it <= last_logged and (best is None or it > best[1]) \
-                and is_intact(path):
-            best = (path, it)
+    damage = _damage(registered)
+    by_iteration = sorted(((it, path) for path in trial_dir.glob("checkpoint_*")
+                           if (it := manifest_iteration(path)) is not None and it <= last_logged),
+                          key=lambda item: item[0], reverse=True)
+    # Newest first, so only checkpoints newer than the first intact one are hashed.
+    best = next(((path, it) for it, path in by_iteration
+                 if (damage is None if path == registered else is_intact(path))), None)
     if damage is not None:
         if best is None:
-            raise CheckpointDamagedError(damage.checkpoint, damage.file, damage.problem,
-                                         None, None)
+            raise CheckpointDamagedError(registered, damage[0], damage[1], None, None)
         return best[0], best[1], (f"after iteration {best[1]}, from {best[0].name}: "
-                                  f"{registered.name} is damaged ({damage.file})")
+                                  f"{registered.name} is damaged ({damage[0]})")
     if best is not None and best[1] > registered_iteration:
         return best[0], best[1], (f"after iteration {best[1]}, from {best[0].name} (written "
                                   f"after {registered.name}, which the experiment state "
@@ -212,3 +202,13 @@ def choose_restore_checkpoint(trial_dir: Path, registered: Optional[Path],
     return registered, registered_iteration, (f"after iteration {registered_iteration}"
                                               if registered_iteration else
                                               "from scratch (no checkpoint)")
+
+
+def _damage(checkpoint: Path) -> Optional[tuple]:
+    """(file, problem) of a damaged checkpoint; None if intact or without a manifest."""
+    if not (checkpoint / MANIFEST_FILE).is_file():
+        return None
+    try:
+        return _problem(checkpoint, _read_manifest(checkpoint))
+    except CheckpointDamagedError as e:
+        return e.file, e.problem

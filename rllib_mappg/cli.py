@@ -19,7 +19,7 @@ import yaml
 
 from rllib_mappg.cli_common import CLIError, parse_json_object  # noqa: F401  (CLIError re-exported)
 from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
-from rllib_mappg.experiments.tune_logs import realign_progress_csv, restore_points, trim_trial_logs
+from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
 
 #: Keys of one experiment in a tuned-example file.
 EXPERIMENT_KEYS = ("run", "env", "stop", "config", "num_samples")
@@ -312,18 +312,15 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
         callbacks=[printer],
         verbose=0,
     )
-    restored: Dict[Path, int] = {}
+    restored: Dict[Path, Tuple[int, str]] = {}
     if resume and tune.Tuner.can_restore(experiment_dir):
         try:
-            # Every trial's checkpoint is checked before any log row is cut.
-            points = restore_points(experiment_dir)
+            restored = trim_logs_to_restore_points(experiment_dir)
         except CheckpointDamagedError as e:
             raise CLIError(
                 f"{e} Nothing was changed. Start a new run (without --resume, or in "
                 "another --storage-path), or restore the damaged file from a backup.")
-        for trial_dir, (iteration, note) in points.items():
-            trim_trial_logs(trial_dir, iteration)
-            restored[trial_dir] = iteration
+        for trial_dir, (_, note) in restored.items():
             print(f"{trial_dir.name}: resuming {note}", flush=True)
         tuner = tune.Tuner.restore(experiment_dir, trainable=algo_cls, resume_errored=True)
     else:

@@ -164,7 +164,6 @@ class MultiAgentEnvConfigMixin:
             act_spaces = {a: env.get_action_space(a) for a in agents}
         finally:
             env.close()
-        self._check_resources(obs_spaces, env_bytes)
         algo = getattr(self.algo_class, "__name__", "This algorithm")
         for aid, space in obs_spaces.items():
             if not (isinstance(space, gym.spaces.Dict) and {"obs", "state"} <= set(space.spaces)):
@@ -176,6 +175,7 @@ class MultiAgentEnvConfigMixin:
                 )
         for aid, space in act_spaces.items():
             check_action_space(space, aid, f"env {self.env!r}")
+        self._check_resources(obs_spaces, env_bytes)
         return agents, obs_spaces, act_spaces
 
     def _check_resources(self, obs_spaces: Dict[str, gym.Space], env_bytes: int) -> None:

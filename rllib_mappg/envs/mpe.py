@@ -342,6 +342,8 @@ def parse_mpe_config(env_config: Mapping[str, Any] | None) -> dict[str, Any]:
             )
         n = fixed_n
     cfg["N"] = n
+    if not isinstance(cfg["dynamic_rescaling"], (bool, np.bool_)):
+        raise ValueError(f"env_config['dynamic_rescaling'] must be a bool, got {cfg['dynamic_rescaling']!r}.")
 
     max_cycles = cfg["max_cycles"]
     if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1:
@@ -359,8 +361,9 @@ def parse_mpe_config(env_config: Mapping[str, Any] | None) -> dict[str, Any]:
                 "env_config['local_ratio'] only applies with variant='mpe2': the original MPE reward "
                 "has no local/global mix (see rllib_mappg.envs.mpe). Leave it unset, or set variant='mpe2'."
             )
-        if not 0.0 <= float(local_ratio) <= 1.0:
-            raise ValueError(f"env_config['local_ratio'] must be in [0, 1], got {local_ratio!r}.")
+        if isinstance(local_ratio, bool) or not isinstance(local_ratio, (int, float, np.number)) \
+                or not 0.0 <= float(local_ratio) <= 1.0:
+            raise ValueError(f"env_config['local_ratio'] must be a number in [0, 1], got {local_ratio!r}.")
         cfg["local_ratio"] = float(local_ratio)
     return cfg
 

@@ -67,7 +67,7 @@ def restore_points(experiment_dir: str) -> Dict[Path, Tuple[int, str]]:
     return points
 
 
-def trim_logs_to_restore_points(experiment_dir: str) -> Dict[Path, int]:
+def trim_logs_to_restore_points(experiment_dir: str) -> Dict[Path, Tuple[int, str]]:
     """Before ``Tuner.restore``: cuts the result.json and progress.csv of each trial
     that will run again back to the iteration it restarts after.
 
@@ -75,12 +75,13 @@ def trim_logs_to_restore_points(experiment_dir: str) -> Dict[Path, int]:
     last checkpoint and the interruption would appear twice. Rows up to the checkpoint
     are kept. Every trial's checkpoint is checked first (``restore_points``), so a
     damaged one with nothing to fall back to raises before any row is cut. Returns
-    {trial directory: iteration restarted after (0: from scratch)}.
+    ``restore_points``' {trial directory: (iteration restarted after (0: from
+    scratch), note saying from which checkpoint)}.
     """
     points = restore_points(experiment_dir)
     for trial_dir, (iteration, _) in points.items():
         trim_trial_logs(trial_dir, iteration)
-    return {trial_dir: iteration for trial_dir, (iteration, _) in points.items()}
+    return points
 
 
 def trim_trial_logs(trial_dir: Path, iteration: int) -> None:
