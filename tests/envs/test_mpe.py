@@ -271,7 +271,7 @@ def test_team_return_convention_is_documented():
         ({"scenario": SPREAD, "max_cycles": 0}, ["max_cycles"]),
         ({"pad_observations": "yes"}, ["pad_observations"]),
         ({"scenario": SPREAD, "variant": "mpe2", "local_ratio": "half"}, ["local_ratio", "'half'"]),
-        ({"dynamic_rescaling": "yes"}, ["dynamic_rescaling must be a bool"]),
+        ({"dynamic_rescaling": "yes"}, ["'dynamic_rescaling'] must be a bool"]),
     ],
 )
 def test_bad_config_raises_value_error(cfg, needles):
