@@ -238,7 +238,8 @@ def test_nested_stop_criteria_are_flattened_for_tune():
 def test_storage_path_below_a_file_fails_before_ray_starts(tmp_path, capsys):
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
-    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY), "--storage-path",
-                         str(blocker / "runs"))
-    assert code == 2 and f"{blocker} is a file, not a directory" in err, err
+    for storage in (blocker / "runs", blocker):
+        code, err = run_main(capsys, "train", "file", write(tmp_path, TINY), "--storage-path",
+                             str(storage))
+        assert code == 2 and f"{blocker} is a file, not a directory" in err, err
     assert blocker.read_text() == "x"
