@@ -77,15 +77,15 @@ def _find_manifest(path: Path) -> Optional[Path]:
     return None
 
 
-def _read_manifest(root: Path) -> Dict[str, Any]:
+def _read_manifest(root: Path) -> Optional[Dict[str, Any]]:
+    """The manifest, or None when it is not readable (damage, reported by callers)."""
     try:
         manifest = json.loads((root / MANIFEST_FILE).read_text())
-        if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
-            raise ValueError("not a manifest")
-        return manifest
     except (OSError, ValueError):
-        raise CheckpointDamagedError(root, MANIFEST_FILE, "is not readable",
-                                     *_fallback(root)) from None
+        return None
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
+        return None
+    return manifest
 
 
 def _problem(root: Path, manifest: Dict[str, Any], under: str = "") -> Optional[tuple]:
@@ -154,7 +154,8 @@ def verify_checkpoint(path: Any) -> Optional[Dict[str, Any]]:
         return None
     manifest = _read_manifest(root)
     under = target.relative_to(root).as_posix() if target != root else ""
-    problem = _problem(root, manifest, under)
+    problem = (MANIFEST_FILE, "is not readable") if manifest is None else \
+        _problem(root, manifest, under)
     if problem is not None:
         raise CheckpointDamagedError(root, problem[0], problem[1], *_fallback(root))
     return manifest
@@ -208,7 +209,7 @@ def _damage(checkpoint: Path) -> Optional[tuple]:
     """(file, problem) of a damaged checkpoint; None if intact or without a manifest."""
     if not (checkpoint / MANIFEST_FILE).is_file():
         return None
-    try:
-        return _problem(checkpoint, _read_manifest(checkpoint))
-    except CheckpointDamagedError as e:
-        return e.file, e.problem
+    manifest = _read_manifest(checkpoint)
+    if manifest is None:
+        return MANIFEST_FILE, "is not readable"
+    return _problem(checkpoint, manifest)

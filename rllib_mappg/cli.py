@@ -285,7 +285,6 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
         param_space["env"] = exp["env"]
     stop = dict(exp.get("stop") or {})
     storage = os.path.abspath(os.path.expanduser(storage_path))
-    check_storage_path(storage)
     experiment_dir = os.path.join(storage, name)
     lock_experiment(storage, name)
     if os.path.exists(experiment_dir) and not resume:

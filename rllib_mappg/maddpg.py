@@ -187,7 +187,9 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         # A joint transition holds every agent's local observation and the global
         # state once, each also for the next step (JointTransitionBuffer).
         spaces = list(obs_spaces.values())
-        row = sum(space_bytes(s["obs"]) for s in spaces) + (space_bytes(spaces[0]["state"]) if spaces else 0)
+        row = sum(space_bytes(s["obs"]) for s in spaces)
+        if spaces:
+            row += space_bytes(spaces[0]["state"])
         return int(self.env_steps_per_iteration), 2 * int(self.replay_buffer_capacity) * row
 
     @override(AlgorithmConfig)

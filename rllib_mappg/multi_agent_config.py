@@ -102,24 +102,13 @@ class MultiAgentEnvConfigMixin:
             )
 
     def _check_sampling_options(self) -> None:
-        """Validates the sampling switches and picks the env runner class."""
+        """Picks the env runner class from ``use_lean_env_runner``."""
         from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 
         from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
 
-        name = type(self).__name__
-        if not isinstance(self.use_lean_env_runner, bool):
-            raise ValueError(
-                f"Invalid {name}: use_lean_env_runner must be a bool, got "
-                f"{self.use_lean_env_runner!r}."
-            )
-        threads = self.torch_threads_per_learner
-        if threads is not None and threads != "auto" and (
-                isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
-            raise ValueError(
-                f"Invalid {name}: torch_threads_per_learner must be None, \"auto\" or an "
-                f"int >= 1, got {threads!r}."
-            )
+        # use_lean_env_runner and torch_threads_per_learner are range-checked with
+        # the other options (config_ranges.COMMON_RANGES) before this runs.
         # use_lean_env_runner picks the lean or the stock multi-agent env runner
         # (a custom env_runner_cls of any other class is left alone).
         if self.env_runner_cls in (None, MultiAgentEnvRunner, SeededMultiAgentEnvRunner,

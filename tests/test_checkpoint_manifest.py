@@ -85,3 +85,14 @@ def test_resume_takes_a_newer_complete_checkpoint_only_if_its_iterations_are_log
         choose_restore_checkpoint(tmp_path, registered, 3, last_logged=5)
     chosen, it, note = choose_restore_checkpoint(tmp_path, registered, 3, last_logged=6)
     assert (chosen, it) == (newer, 6) and "checkpoint_000000 is damaged (a.pkl)" in note
+
+
+def test_unreadable_manifests_side_by_side_are_each_damage(tmp_path):
+    # Each one's fallback search reads the other's manifest: no loop between them.
+    first = make(tmp_path / "checkpoint_000000", 1)
+    second = make(tmp_path / "checkpoint_000001", 2)
+    for ck in (first, second):
+        (ck / MANIFEST_FILE).write_text("{trunc")
+    with pytest.raises(CheckpointDamagedError, match="is not readable. No intact") as info:
+        verify_checkpoint(second)
+    assert info.value.fallback is None and not is_intact(first)
