@@ -15,14 +15,11 @@ import sys
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
-import yaml
-
 from rllib_mappg.cli_common import CLIError, parse_json_object  # noqa: F401  (CLIError re-exported)
 from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
+from rllib_mappg.experiment_files import ExperimentFileError, deep_update, load_experiment_file
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
 
-#: Keys of one experiment in a tuned-example file.
-EXPERIMENT_KEYS = ("run", "env", "stop", "config", "num_samples")
 #: Algorithms ``run:`` may name.
 RUNNABLE = ("MAPPG", "MAPPO", "MADDPG")
 DEFAULT_STORAGE = "~/ray_results"
@@ -36,29 +33,13 @@ def _algo_classes() -> Dict[str, type]:
 
 
 def load_experiments(path: str) -> Dict[str, Dict[str, Any]]:
-    """Reads a tuned-example YAML file: ``{name: {run, env, stop, config}}``."""
-    file = Path(path)
-    if not file.is_file():
-        raise CLIError(f"No such file: {path}")
+    """Reads a tuned-example YAML file, ``{name: {base?, run, env, stop, config}}``,
+    with its ``base:`` files resolved (``rllib_mappg.experiment_files``)."""
     try:
-        data = yaml.safe_load(file.read_text())
-    except yaml.YAMLError as e:
-        raise CLIError(f"{path} is not valid YAML: {e}")
-    if not isinstance(data, dict) or not data:
-        raise CLIError(
-            f"{path} must map an experiment name to {{run, env, stop, config}}, e.g.\n"
-            "  my-run:\n    run: MAPPG\n    env: mpe\n    stop: {training_iteration: 10}\n"
-            "    config: {env_config: {scenario: simple_spread_v3}}"
-        )
+        data = load_experiment_file(path)
+    except ExperimentFileError as e:
+        raise CLIError(str(e))
     for name, exp in data.items():
-        if not isinstance(exp, dict):
-            raise CLIError(f"{path}: experiment {name!r} must be a mapping, got {type(exp).__name__}.")
-        unknown = set(exp) - set(EXPERIMENT_KEYS)
-        if unknown:
-            raise CLIError(
-                f"{path}: experiment {name!r} has unknown key(s) {sorted(unknown)}; valid: "
-                f"{', '.join(EXPERIMENT_KEYS)}."
-            )
         if exp.get("run") not in RUNNABLE:
             raise CLIError(
                 f"{path}: experiment {name!r} has run: {exp.get('run')!r}; this package "
@@ -468,7 +449,7 @@ def train_file_experiments(args: argparse.Namespace) -> Dict[str, Dict[str, Any]
         if stop_override:
             exp["stop"] = stop_override
         if config_override:
-            exp["config"] = _deep_update(dict(exp.get("config") or {}), config_override)
+            exp["config"] = deep_update(exp.get("config") or {}, config_override)
         validate_experiment(exp)
     return experiments
 
@@ -486,15 +467,6 @@ def cmd_train_file(args: argparse.Namespace) -> int:
         for path in paths:
             print(f"Final checkpoint: {path}", flush=True)
     return status
-
-
-def _deep_update(base: Dict[str, Any], update: Dict[str, Any]) -> Dict[str, Any]:
-    for key, value in update.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict) and "grid_search" not in value:
-            base[key] = _deep_update(dict(base[key]), value)
-        else:
-            base[key] = value
-    return base
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:

@@ -66,7 +66,7 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
                                    resume_unfinished=True, resume_errored=True)
         failed += sum(1 for r in tuner.fit() if r.error is not None)
         realign_progress_csv(restored)
-    missing = sorted(set(range(study.seeds)) - _seeds_in(experiment_dir))
+    missing = sorted(set(range(study.seeds_of(algo))) - _seeds_in(experiment_dir))
     if not missing:
         return failed
     param_space = trial_config(study, task, algo)
@@ -77,7 +77,7 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
         run_config=tune.RunConfig(
             name=algo,
             storage_path=str(storage),
-            stop={"num_env_steps_sampled_lifetime": study.timesteps_of(algo)},
+            stop={"num_env_steps_sampled_lifetime": study.timesteps_of(algo, task)},
             checkpoint_config=tune.CheckpointConfig(
                 checkpoint_frequency=CHECKPOINT_FREQ, checkpoint_at_end=True),
             callbacks=[printer] if printer else None,
@@ -115,7 +115,7 @@ def run_studies(studies: List[Study], root: Path, *, printer=None) -> int:
     for study in studies:
         for task in study.tasks:
             for algo in study.algos:
-                print(f"== {study.name}: {task} / {algo} ({study.seeds} seeds, "
-                      f"{study.timesteps_of(algo)} env steps)", flush=True)
+                print(f"== {study.name}: {task} / {algo} ({study.seeds_of(algo)} seeds, "
+                      f"{study.timesteps_of(algo, task)} env steps)", flush=True)
                 failed += run_cell(study, task, algo, root, printer=printer)
     return failed

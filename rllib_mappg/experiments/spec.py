@@ -15,29 +15,39 @@ from dataclasses import dataclass, replace
 from importlib import resources
 from typing import Any, Dict, List, Optional
 
-import yaml
+from rllib_mappg.experiment_files import load_packaged_experiment
 
 #: The packaged tuned examples (an importlib.resources Traversable, not always a Path:
 #: the package may be imported from a zip).
 TUNED_EXAMPLES = resources.files("rllib_mappg") / "tuned_examples"
 
-#: Task name -> family, env, env_config and parameter sharing (paper V.B, V.C).
+#: Task name -> family, env, env_config and parameter sharing (paper V.B, V.C), and
+#: where a task has its own tuned examples, their files (on-policy: the MAPPG file,
+#: whose MAPPO twin differs only in the aux phase; off-policy: the MADDPG file).
 TASKS: Dict[str, Dict[str, Any]] = {
-    "spread_3": {"family": "mpe", "env": "mpe", "env_config": {"scenario": "simple_spread_v3", "N": 3}},
-    "spread_6": {"family": "mpe", "env": "mpe", "env_config": {"scenario": "simple_spread_v3", "N": 6}},
-    "spread_8": {"family": "mpe", "env": "mpe", "env_config": {"scenario": "simple_spread_v3", "N": 8}},
+    "spread_3": {"family": "mpe", "env": "mpe", "env_config": {"scenario": "simple_spread_v3", "N": 3},
+                 "files": ("mappg_spread.yaml", "maddpg_spread.yaml")},
+    "spread_6": {"family": "mpe", "env": "mpe", "env_config": {"scenario": "simple_spread_v3", "N": 6},
+                 "files": ("mappg_spread6.yaml", "maddpg_spread6.yaml")},
+    "spread_8": {"family": "mpe", "env": "mpe", "env_config": {"scenario": "simple_spread_v3", "N": 8},
+                 "files": ("mappg_spread8.yaml", "maddpg_spread8.yaml")},
     # Speaker and listener have different action spaces: no sharing possible.
     "speaker_listener": {"family": "mpe", "env": "mpe", "share_policy": False,
-                         "env_config": {"scenario": "simple_speaker_listener_v4"}},
-    "reference": {"family": "mpe", "env": "mpe", "env_config": {"scenario": "simple_reference_v3"}},
+                         "env_config": {"scenario": "simple_speaker_listener_v4"},
+                         "files": ("mappg_speaker_listener.yaml", "maddpg_speaker_listener.yaml")},
+    "reference": {"family": "mpe", "env": "mpe", "env_config": {"scenario": "simple_reference_v3"},
+                  "files": ("mappg_reference.yaml", "maddpg_reference.yaml")},
     "walker2d_2x3": {"family": "mamujoco", "env": "mamujoco",
-                     "env_config": {"scenario": "Walker2d", "agent_conf": "2x3"}},
+                     "env_config": {"scenario": "Walker2d", "agent_conf": "2x3"},
+                     "files": ("mappg_walker.yaml", "maddpg_walker.yaml")},
     "halfcheetah_2x3": {"family": "mamujoco", "env": "mamujoco",
                         "env_config": {"scenario": "HalfCheetah", "agent_conf": "2x3"}},
     "ant_4x2": {"family": "mamujoco", "env": "mamujoco",
                 "env_config": {"scenario": "Ant", "agent_conf": "4x2"}},
 }
 
+#: Tasks without tuned examples of their own borrow their family's (env_config and
+#: parameter sharing from TASKS laid over it).
 FAMILY_BASE_FILE = {"mpe": "mappg_spread.yaml", "mamujoco": "mappg_walker.yaml"}
 #: The off-policy algorithm's own tuned examples (its options differ from MAPPG's).
 MADDPG_FAMILY_BASE_FILE = {"mpe": "maddpg_spread.yaml", "mamujoco": "maddpg_walker.yaml"}
@@ -77,6 +87,10 @@ class Study:
             official MAPPO code's logged "average episode rewards").
         off_policy_fraction: off-policy variants (MADDPG) train for this share of
             ``timesteps`` (paper V.C: 2M against the on-policy 10M on MaMuJoCo).
+        task_timesteps: env steps per trial by task, where tasks differ (None: every
+            task trains ``timesteps``).
+        algo_seeds: seeds by variant, where variants differ (None: every variant
+            runs ``seeds``).
     """
 
     name: str
@@ -89,12 +103,23 @@ class Study:
     train_batch_size: Optional[int] = None
     metric: str = "eval"
     off_policy_fraction: float = 1.0
+    task_timesteps: Optional[Dict[str, int]] = None
+    algo_seeds: Optional[Dict[str, int]] = None
 
-    def timesteps_of(self, algo: str) -> int:
-        """Env steps per trial of variant ``algo``."""
+    def on_policy_timesteps(self, task: Optional[str] = None) -> int:
+        """Env steps per on-policy trial of ``task``."""
+        return (self.task_timesteps or {}).get(task, self.timesteps)
+
+    def timesteps_of(self, algo: str, task: Optional[str] = None) -> int:
+        """Env steps per trial of variant ``algo`` on ``task``."""
+        timesteps = self.on_policy_timesteps(task)
         if algo in OFF_POLICY_ALGOS:
-            return max(1, int(round(self.timesteps * self.off_policy_fraction)))
-        return self.timesteps
+            return max(1, int(round(timesteps * self.off_policy_fraction)))
+        return timesteps
+
+    def seeds_of(self, algo: str) -> int:
+        """Seeds (0 .. n-1) of variant ``algo``."""
+        return (self.algo_seeds or {}).get(algo, self.seeds)
 
 
 PROFILES: Dict[str, List[Study]] = {
@@ -123,6 +148,17 @@ PROFILES: Dict[str, List[Study]] = {
               metric="train"),
         Study("parity_mamujoco", ["walker2d_2x3"], ["MAPPO", "MAPPG", "MADDPG"], 2, 1_000_000,
               50, 5, metric="train", off_policy_fraction=0.5),
+    ],
+    # The paper's Table I on this machine: its five MPE tasks, MAPPG and MAPPO over 3
+    # seeds, MADDPG over 2 at a fifth of each budget. Speaker-Listener and Reference at
+    # the official scripts' full budgets, the Spreads at 3M (the official 20M would take
+    # ~100 h here). Greedy evaluation of 32 episodes every 10 iterations (32k env steps
+    # on-policy); the table scores the last 10.
+    "table1": [
+        Study("table1", ["speaker_listener", "reference", "spread_3", "spread_6", "spread_8"],
+              ["MAPPG", "MAPPO", "MADDPG"], 3, 3_000_000, 10, 32, off_policy_fraction=0.2,
+              task_timesteps={"speaker_listener": 2_000_000},
+              algo_seeds={"MADDPG": 2}),
     ],
     # Seconds: for tests and for checking an installation.
     "smoke": [
@@ -155,6 +191,9 @@ def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[L
             algos=[a for a in study.algos if not algos or a in algos],
             seeds=seeds or study.seeds,
             timesteps=timesteps or study.timesteps,
+            # A budget or seed count named on the command line holds for every cell.
+            task_timesteps=None if timesteps else study.task_timesteps,
+            algo_seeds=None if seeds else study.algo_seeds,
         )
         if study.tasks and study.algos:
             studies.append(study)
@@ -174,17 +213,24 @@ def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[L
     return studies
 
 
-def _tuned_config(family: str, algo: str = "MAPPG") -> Dict[str, Any]:
-    files = MADDPG_FAMILY_BASE_FILE if algo in OFF_POLICY_ALGOS else FAMILY_BASE_FILE
-    path = TUNED_EXAMPLES / files[family]
-    if not path.is_file():
+def tuned_file(task: str, algo: str = "MAPPG") -> str:
+    """The packaged tuned example (a name under ``tuned_examples/``) that a cell of
+    ``task`` x ``algo`` reads its settings from."""
+    spec = TASKS[task]
+    off_policy = algo in OFF_POLICY_ALGOS
+    if "files" in spec:
+        return spec["files"][1 if off_policy else 0]
+    return (MADDPG_FAMILY_BASE_FILE if off_policy else FAMILY_BASE_FILE)[spec["family"]]
+
+
+def _tuned_config(name: str) -> Dict[str, Any]:
+    if not (TUNED_EXAMPLES / name).is_file():
         raise FileNotFoundError(
-            f"{path} not found: reproductions read their hyper-parameters from the "
-            "package's tuned_examples/, which this installation lacks; reinstall "
+            f"tuned_examples/{name} not found: reproductions read their hyper-parameters "
+            "from the package's tuned_examples/, which this installation lacks; reinstall "
             "rllib-mappg (from a clone: pip install -e .)."
         )
-    (experiment,) = yaml.safe_load(path.read_text(encoding="utf-8")).values()
-    return experiment["config"]
+    return load_packaged_experiment(TUNED_EXAMPLES, name)["config"]
 
 
 def trial_config(study: Study, task: str, algo: str) -> Dict[str, Any]:
@@ -192,16 +238,17 @@ def trial_config(study: Study, task: str, algo: str) -> Dict[str, Any]:
     config, or for MADDPG a MADDPG config from its own tuned example."""
     spec = TASKS[task]
     off_policy = algo in OFF_POLICY_ALGOS
-    config = copy.deepcopy(_tuned_config(spec["family"], algo))
+    config = copy.deepcopy(_tuned_config(tuned_file(task, algo)))
     config["env"] = spec["env"]
-    tuned_env_config = dict(config.get("env_config", {}))
-    if spec["family"] == "mpe":
-        # The tuned file's scenario and N belong to Spread-3; its other keys (e.g.
-        # time_in_state) hold for every MPE task.
-        tuned_env_config.pop("N", None)
-    config["env_config"] = {**tuned_env_config, **spec["env_config"]}
-    if "share_policy" in spec:
-        config["share_policy"] = spec["share_policy"]
+    if "files" not in spec:
+        # A family file's scenario and N belong to its own task; its other keys (e.g.
+        # time_in_state) hold for every task of the family.
+        tuned_env_config = dict(config.get("env_config", {}))
+        if spec["family"] == "mpe":
+            tuned_env_config.pop("N", None)
+        config["env_config"] = {**tuned_env_config, **spec["env_config"]}
+        if "share_policy" in spec:
+            config["share_policy"] = spec["share_policy"]
     config.update(ALGOS[algo])
     if off_policy:
         # A study's train_batch_size is the on-policy sample per iteration; MADDPG's
@@ -214,7 +261,7 @@ def trial_config(study: Study, task: str, algo: str) -> Dict[str, Any]:
             mb = config.get("minibatch_size")
             if mb and mb > study.train_batch_size:
                 config["minibatch_size"] = study.train_batch_size
-        config["md_anneal_timesteps"] = study.timesteps
+        config["md_anneal_timesteps"] = study.on_policy_timesteps(task)
     # One process per trial plus a mostly idle evaluation runner, 1 CPU together (Ray
     # rejects 0-CPU bundles): two trials at a time on 2 cores.
     config["num_env_runners"] = 0

@@ -1,57 +1,8 @@
-# MAPPO (MAPPG with the aux phase off) on Multi-Agent MuJoCo Walker2d 2x3, one actor per agent (paper V.C: no
-# parameter sharing in MAMuJoCo), 10M env steps (paper V.C).
-# Policy-phase values: PKU-MARL/HARL tuned_configs/mamujoco/Walker2d-v2-2x3/mappo/config.json
-# (lr and critic_lr 1e-3 with linear decay to 0 over the 10M budget, ppo_epoch 5,
-# 2 minibatches, clip 0.05 for the ratio and the value clip, entropy_coef 0, ValueNorm,
-# Huber delta 10, max_grad_norm 10, opti_eps 1e-5, orthogonal init, initial action std
-# sigmoid(1) * 0.5 = 0.37 (log_std_init -1.0), agent_obsk 0, episode limit 1000 with
-# proper time limits (bootstrap), gamma 0.99, gae_lambda 0.95); 20 rollout threads x
-# 200 steps there, 4000 env steps per update here. The paper leaves these open.
-# Kept from the paper instead of HARL: one actor per agent (V.C; HARL shares), and the
-# actor MLP 2x64 + GRU (footnote 1; HARL: MLP [128,128,128], no RNN).
-# Aux phase: as mappg_spread.yaml (own Adam for the actors' aux steps: measured on
-# Spread-3 only), t_k annealed over the 10M budget.
+# MAPPO on Multi-Agent MuJoCo Walker2d 2x3: mappg_walker.yaml with the aux phase off.
+# Every other setting (HARL's tuned MAPPO policy phase, the paper's network, one actor
+# per agent, 10M env steps; see that file's header) is the MAPPG file's.
 mappo-walker2d-2x3:
+  base: mappg_walker.yaml
   run: MAPPO
-  env: mamujoco
-  stop:
-    num_env_steps_sampled_lifetime: 10000000
   config:
-    env_config:
-      scenario: Walker2d
-      agent_conf: 2x3
-      agent_obsk: 0
-      max_episode_steps: 1000
-    share_policy: false
-    # [env steps, lr] pairs: linear decay (HARL's use_linear_lr_decay).
-    lr: [[0, 0.001], [10000000, 0.0]]
-    adam_eps: 1.0e-5
-    gamma: 0.99
-    lambda: 0.95
-    clip_param: 0.05
-    vf_clip_param: 0.05
-    entropy_coeff: 0.0
-    grad_clip: 10.0
-    use_huber: true
-    huber_delta: 10.0
-    num_epochs: 5
-    train_batch_size_per_learner: 4000
-    minibatch_size: 2000
-    model_config:
-      hidden: [64, 64]
-      gru_hidden: 64
-      max_seq_len: 10
-      log_std_init: -1.0
-      orthogonal_init: true
     use_aux_phase: false
-    aux_interval: 4
-    aux_epochs: 2
-    aux_critic_epochs: 2
-    aux_optimizer: separate
-    aux_kl: mirror_descent
-    md_t_start: 1.0
-    md_t_end: 0.1
-    md_anneal_timesteps: 10000000
-    num_env_runners: 2
-    num_cpus_per_env_runner: 0.5
-    num_envs_per_env_runner: 32

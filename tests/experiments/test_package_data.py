@@ -15,15 +15,18 @@ from pathlib import Path
 from typing import Dict, List, NamedTuple
 
 import pytest
-import yaml
+
+from rllib_mappg.experiment_files import load_experiment_file
 
 REPO = Path(__file__).resolve().parents[2]
 PACKAGED = REPO / "rllib_mappg" / "tuned_examples"
 
 # Settings that trial_config takes from the tuned file unchanged.
 TUNED_KEYS = ("lr", "gamma", "clip_param", "num_epochs")
-# One task per tuned base file: MPE (mappg_spread.yaml) and MaMuJoCo (mappg_walker.yaml).
-BASE_FILES = {"spread_3": "mappg_spread.yaml", "walker2d_2x3": "mappg_walker.yaml"}
+# Tuned files of one MPE and one MaMuJoCo task, and one that names a base file (so the
+# installed wheel resolves `base:` too).
+BASE_FILES = {"spread_3": "mappg_spread.yaml", "walker2d_2x3": "mappg_walker.yaml",
+              "speaker_listener": "mappg_speaker_listener.yaml"}
 
 # Run by the installed package's interpreter. argv: install target, tasks, then keys.
 PROBE = """
@@ -134,8 +137,11 @@ def test_wheel_ships_the_tuned_examples_and_the_spec_reads_them(installed):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     loaded = json.loads(proc.stdout.strip().splitlines()[-1])
     for task, name in BASE_FILES.items():
-        (experiment,) = yaml.safe_load((PACKAGED / name).read_text()).values()
+        (experiment,) = load_experiment_file(PACKAGED / name).values()
         assert loaded[task] == {key: experiment["config"][key] for key in TUNED_KEYS}
+    # Its own value, and one it takes from its base file.
+    assert loaded["speaker_listener"]["num_epochs"] == 15
+    assert loaded["speaker_listener"]["lr"] == loaded["spread_3"]["lr"]
 
 
 def test_smoke_reproduction_from_the_installed_wheel(installed):

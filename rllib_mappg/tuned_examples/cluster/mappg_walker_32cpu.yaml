@@ -13,48 +13,12 @@
 # steps span iterations; chunk ends bootstrap from the critic).
 # CPUs: 24 runners + 4 learners + the driver = 29 of 32.
 mappg-walker2d-2x3-32cpu:
-  run: MAPPG
-  env: mamujoco
-  stop:
-    num_env_steps_sampled_lifetime: 10000000
+  base: ../mappg_walker.yaml
   config:
-    env_config:
-      scenario: Walker2d
-      agent_conf: 2x3
-      agent_obsk: 0
-      max_episode_steps: 1000
-    share_policy: false
-    # [env steps, lr] pairs: linear decay (HARL's use_linear_lr_decay).
-    lr: [[0, 0.001], [10000000, 0.0]]
-    adam_eps: 1.0e-5
-    gamma: 0.99
-    lambda: 0.95
-    clip_param: 0.05
-    vf_clip_param: 0.05
-    entropy_coeff: 0.0
-    grad_clip: 10.0
-    use_huber: true
-    huber_delta: 10.0
-    num_epochs: 5
     train_batch_size_per_learner: 1000
     minibatch_size: 500
     num_learners: 4
     num_cpus_per_learner: 1
-    model_config:
-      hidden: [64, 64]
-      gru_hidden: 64
-      max_seq_len: 10
-      log_std_init: -1.0
-      orthogonal_init: true
-    use_aux_phase: true
-    aux_interval: 4
-    aux_epochs: 2
-    aux_critic_epochs: 2
-    aux_optimizer: separate
-    aux_kl: mirror_descent
-    md_t_start: 1.0
-    md_t_end: 0.1
-    md_anneal_timesteps: 10000000
     num_env_runners: 24
     num_cpus_per_env_runner: 1
     num_envs_per_env_runner: 8

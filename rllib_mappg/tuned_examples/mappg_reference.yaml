@@ -1,0 +1,17 @@
+# MAPPG on MPE Reference: two agents, each told (by the other) which landmark to reach,
+# one shared actor (paper V.B: parameter sharing in MPE).
+# Policy-phase values: marlbenchmark/on-policy onpolicy/scripts/train_mpe_scripts/
+# train_mpe_reference.sh, which differs from train_mpe_spread.sh (mappg_spread.yaml's
+# source: see its header) only in ppo_epoch 15 instead of 10 and a 3M-step budget (it
+# shares the policy: no --share_policy flag). So this is mappg_spread.yaml with those
+# changed; the aux phase as on Spread-3, t_k annealed over the 3M steps.
+mappg-reference:
+  base: mappg_spread.yaml
+  stop:
+    num_env_steps_sampled_lifetime: 3000000
+  config:
+    env_config:
+      scenario: simple_reference_v3
+      N: null
+    num_epochs: 15
+    md_anneal_timesteps: 3000000
