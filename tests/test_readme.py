@@ -3,7 +3,6 @@
 import re
 from pathlib import Path
 
-
 from rllib_mappg.cli import build_parser, load_experiments, train_file_experiments, validate_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
