@@ -782,8 +782,7 @@ def main(argv=None) -> int:
     sys.path.insert(0, REPO)
     import ray
 
-    import rllib_mappg  # noqa: F401  (registers the envs)
-    from rllib_mappg import MAPPGConfig
+    from rllib_mappg import MAPPGConfig  # registers the envs
 
     defaults = MAPPGConfig()
     if args.sample_steps is None:

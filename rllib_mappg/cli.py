@@ -175,8 +175,47 @@ def _fmt(value: Any, spec: str = ".1f") -> str:
     return "-" if math.isnan(value) else format(value, spec)
 
 
-def iteration_line(result: Dict[str, Any]) -> str:
-    """One human-readable line per training iteration."""
+#: Stop criteria that count up from 0, so the share reached says how far a run is.
+PROGRESS_COUNTERS = {"num_env_steps_sampled_lifetime": "env steps", "training_iteration": "iterations",
+                     "time_total_s": "s"}
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(max(seconds, 0.0)))
+    hours, rest = divmod(seconds, 3600)
+    return f"{hours}:{rest // 60:02d}:{rest % 60:02d}"
+
+
+def _count(value: float) -> str:
+    for size, suffix in ((1e6, "M"), (1e3, "k")):
+        if value >= size:
+            return f"{value / size:g}{suffix}"
+    return f"{value:g}"
+
+
+def progress_text(result: Dict[str, Any], stop: Optional[Dict[str, Any]]) -> str:
+    """How far a trial is towards its stop criteria: "12.5% of 2M env steps |
+    elapsed 0:01:05, ETA 0:07:35", from the counter criterion closest to its limit
+    (Tune stops at the first one reached; thresholds on returns have no share).
+    "elapsed 0:01:05" alone where no counter criterion is set."""
+    elapsed = float(result.get("time_total_s") or 0.0)
+    best = None
+    for key, label in PROGRESS_COUNTERS.items():
+        limit = (stop or {}).get(key)
+        if isinstance(limit, (int, float)) and not isinstance(limit, bool) and limit > 0:
+            share = min(float(result.get(key) or 0.0) / limit, 1.0)
+            if best is None or share > best[0]:
+                best = (share, limit, label)
+    if best is None:
+        return f"elapsed {_clock(elapsed)}"
+    share, limit, label = best
+    eta = f", ETA {_clock(elapsed * (1 - share) / share)}" if share > 0 else ""
+    return f"{100 * share:.1f}% of {_count(limit)} {label} | elapsed {_clock(elapsed)}{eta}"
+
+
+def iteration_line(result: Dict[str, Any], stop: Optional[Dict[str, Any]] = None) -> str:
+    """One human-readable line per training iteration (with the share of ``stop``
+    reached, the time elapsed and an ETA when the stop criteria are given)."""
     from rllib_mappg.callbacks import TEAM_RETURN_KEY
 
     env = result.get("env_runners", {})
@@ -185,6 +224,10 @@ def iteration_line(result: Dict[str, Any]) -> str:
     parts = [
         f"iter {result.get('training_iteration', '?'):>4}",
         f"env steps {int(result.get('num_env_steps_sampled_lifetime', 0)):>9}",
+    ]
+    if stop is not None:
+        parts.append(progress_text(result, stop))
+    parts += [
         f"team return {_fmt(env.get(TEAM_RETURN_KEY)):>8}",
         f"(sum over agents {_fmt(env.get('episode_return_mean'))})",
         f"ep len {_fmt(env.get('episode_len_mean'), '.0f')}",
@@ -227,18 +270,34 @@ def _make_printer():
     from ray.tune import Callback
 
     class IterationPrinter(Callback):
-        def __init__(self, many_trials: bool):
+        """Prints ``iteration_line`` per result; with many trials, each line starts
+        with the trial's searched values (``[aux_interval=2 seed=0]``)."""
+
+        def __init__(self, many_trials: bool, stop: Optional[Dict[str, Any]] = None):
             self.many_trials = many_trials
+            self.stop = stop
 
         def on_trial_result(self, iteration, trials, trial, result, **info):
-            prefix = f"[{trial.trial_id}] " if self.many_trials else ""
-            print(prefix + iteration_line(result), flush=True)
+            prefix = f"[{trial_label(trial)}] " if self.many_trials else ""
+            # A dict stop reaches each trial as its stopping_criterion (a reproduction's
+            # cells differ in budget); the run's own stop where Tune keeps none.
+            stop = getattr(trial, "stopping_criterion", None) or self.stop
+            print(prefix + iteration_line(result, stop), flush=True)
 
         def on_trial_error(self, iteration, trials, trial, **info):
             print(f"[{trial.trial_id}] trial failed: see {trial.local_path}/error.txt",
                   file=sys.stderr, flush=True)
 
     return IterationPrinter
+
+
+def trial_label(trial: Any) -> str:
+    """A trial's searched values, ``aux_interval=2 env_config.N=6``, or its id where
+    nothing was searched (repeated samples)."""
+    params = getattr(trial, "evaluated_params", None) or {}
+    values = " ".join(f"{key.replace('/', '.')}={value:g}" if isinstance(value, float)
+                      else f"{key.replace('/', '.')}={value}" for key, value in params.items())
+    return values or trial.trial_id
 
 
 def _count_variants(config: Dict[str, Any]) -> int:
@@ -254,8 +313,36 @@ def _count_variants(config: Dict[str, Any]) -> int:
     return n
 
 
+def logger_callbacks(name: str, wandb_project: Optional[str] = None,
+                     mlflow_uri: Optional[str] = None) -> List[Any]:
+    """Tune's own Weights & Biases / MLflow loggers for the flags given (none by
+    default). Checked before Ray starts: a missing package is a CLIError that names
+    the extra to install."""
+    callbacks: List[Any] = []
+    if wandb_project:
+        try:
+            import wandb  # noqa: F401
+        except ImportError:
+            raise CLIError("--wandb-project needs Weights & Biases: pip install "
+                           "'rllib-mappg[wandb]' (then `wandb login`), or drop the flag.")
+        from ray.air.integrations.wandb import WandbLoggerCallback
+
+        callbacks.append(WandbLoggerCallback(project=wandb_project, group=name))
+    if mlflow_uri:
+        try:
+            import mlflow  # noqa: F401
+        except ImportError:
+            raise CLIError("--mlflow-uri needs MLflow: pip install 'rllib-mappg[mlflow]', "
+                           "or drop the flag.")
+        from ray.air.integrations.mlflow import MLflowLoggerCallback
+
+        callbacks.append(MLflowLoggerCallback(tracking_uri=mlflow_uri, experiment_name=name))
+    return callbacks
+
+
 def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
-                   checkpoint_freq: int, resume: bool = False) -> Tuple[int, List[str]]:
+                   checkpoint_freq: int, resume: bool = False,
+                   loggers: Optional[List[Any]] = None) -> Tuple[int, List[str]]:
     """Runs one experiment under Tune. Returns (exit status, final checkpoint paths)."""
     import ray
     from ray import tune
@@ -280,7 +367,7 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
     _check_trial_fits(algo_cls, exp)
     num_samples = int(exp.get("num_samples", 1))
     printer = _make_printer()(
-        many_trials=_count_variants(dict(exp.get("config") or {})) * num_samples > 1
+        many_trials=_count_variants(dict(exp.get("config") or {})) * num_samples > 1, stop=stop,
     )
     run_config = tune.RunConfig(
         name=name,
@@ -289,7 +376,7 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
         checkpoint_config=tune.CheckpointConfig(
             checkpoint_frequency=checkpoint_freq, checkpoint_at_end=True
         ),
-        callbacks=[printer],
+        callbacks=[printer, *(loggers or [])],
         verbose=0,
     )
     restored: Dict[Path, Tuple[int, str]] = {}
@@ -443,7 +530,22 @@ def train_file_experiments(args: argparse.Namespace) -> Dict[str, Dict[str, Any]
     applied (--config merged key by key into nested dicts such as env_config), each
     validated."""
     experiments = load_experiments(args.file)
+    name = getattr(args, "name", None)
+    if name is not None:
+        if len(experiments) != 1:
+            raise CLIError(f"--name renames a file's one experiment; {args.file} holds "
+                           f"{len(experiments)} ({', '.join(experiments)}). Drop --name, or "
+                           "split the file.")
+        if not name or name.strip() != name or "/" in name or name in (".", ".."):
+            raise CLIError(f"--name {name!r} is not a usable folder name; give e.g. "
+                           "--name spread-lr3e-4.")
+        experiments = {name: next(iter(experiments.values()))}
     stop_override = parse_json_object(args.stop, "--stop", '{"num_env_steps_sampled_lifetime": 40000}')
+    timesteps = getattr(args, "stop_timesteps", None)
+    if timesteps is not None:
+        if timesteps < 1:
+            raise CLIError(f"--stop-timesteps must be a positive number of env steps, got {timesteps}.")
+        stop_override = {**stop_override, "num_env_steps_sampled_lifetime": timesteps}
     config_override = parse_json_object(args.config, "--config", '{"seed": 1}')
     for exp in experiments.values():
         if stop_override:
@@ -459,9 +561,10 @@ def cmd_train_file(args: argparse.Namespace) -> int:
     experiments = train_file_experiments(args)
     status = 0
     for name, exp in experiments.items():
+        loggers = logger_callbacks(name, args.wandb_project, args.mlflow_uri)
         exp_status, paths = run_experiment(
             name, exp, storage_path=args.storage_path,
-            checkpoint_freq=args.checkpoint_freq, resume=args.resume,
+            checkpoint_freq=args.checkpoint_freq, resume=args.resume, loggers=loggers,
         )
         status = max(status, exp_status)
         for path in paths:
@@ -507,8 +610,26 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def version_text() -> str:
+    """``rllib-mappg 0.2.0 (ray 2.61.0, torch 2.13.0, python 3.11.9)``, read from the
+    installed distributions' metadata so that nothing heavy is imported."""
+    from importlib import metadata
+
+    import rllib_mappg
+
+    def installed(dist: str) -> str:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    return (f"rllib-mappg {rllib_mappg.__version__} (ray {installed('ray')}, "
+            f"torch {installed('torch')}, python {sys.version.split()[0]})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rllib", description="MAPPG / MAPPO on Ray RLlib.")
+    parser.add_argument("--version", action="version", version=version_text())
     sub = parser.add_subparsers(dest="command", required=True)
     train = sub.add_parser("train", help="Train an algorithm.")
     train_sub = train.add_subparsers(dest="train_command", required=True)
@@ -516,7 +637,12 @@ def build_parser() -> argparse.ArgumentParser:
     file_p.add_argument("file", help="YAML file: {name: {run, env, stop, config}}")
     file_p.add_argument("--stop", help="JSON stop criteria replacing the file's, e.g. "
                         "'{\"num_env_steps_sampled_lifetime\": 40000}'")
+    file_p.add_argument("--stop-timesteps", type=int, metavar="N",
+                        help="Stop after N env steps (replaces the file's stop criteria; "
+                        "added to --stop's)")
     file_p.add_argument("--config", help="JSON config merged over the file's config")
+    file_p.add_argument("--name", help="Experiment name, the folder under --storage-path "
+                        "(default: the file's; for a file with one experiment)")
     file_p.add_argument("--storage-path", default=DEFAULT_STORAGE,
                         help=f"Where Tune writes results (default {DEFAULT_STORAGE})")
     file_p.add_argument("--checkpoint-freq", type=int, default=DEFAULT_CHECKPOINT_FREQ,
@@ -525,6 +651,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "from the last one")
     file_p.add_argument("--resume", action="store_true",
                         help="Continue an interrupted experiment in --storage-path")
+    file_p.add_argument("--wandb-project", metavar="PROJECT",
+                        help="Also log to Weights & Biases (pip install 'rllib-mappg[wandb]')")
+    file_p.add_argument("--mlflow-uri", metavar="URI",
+                        help="Also log to MLflow at this tracking URI, e.g. ./mlruns "
+                        "(pip install 'rllib-mappg[mlflow]')")
     file_p.set_defaults(func=cmd_train_file)
 
     from rllib_mappg.evaluation import add_evaluate_arguments, cmd_evaluate

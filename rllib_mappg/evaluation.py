@@ -43,7 +43,6 @@ from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
-from ray.rllib.algorithms.algorithm import Algorithm
 
 from rllib_mappg.cli_common import CLIError, parse_json_object
 
@@ -57,9 +56,11 @@ __all__ = [
     "cmd_evaluate",
 ]
 
-# RLlib's own names of an algorithm checkpoint's metadata and constructor files.
-_CHECKPOINT_JSON = Algorithm.METADATA_FILE_NAME
-_CTOR_FILE = Algorithm.CLASS_AND_CTOR_ARGS_FILE_NAME
+# RLlib's own names of an algorithm checkpoint's metadata and constructor files
+# (Algorithm.METADATA_FILE_NAME, Algorithm.CLASS_AND_CTOR_ARGS_FILE_NAME; a test holds
+# them equal), spelled out so that `rllib --help` need not import RLlib.
+_CHECKPOINT_JSON = "rllib_checkpoint.json"
+_CTOR_FILE = "class_and_ctor_args.pkl"
 _MODULES_SUBDIR = os.path.join("learner_group", "learner", "rl_module")
 
 

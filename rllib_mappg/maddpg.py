@@ -361,4 +361,16 @@ class MADDPG(VerifiedCheckpointMixin, LocalEvaluationMixin, Algorithm):
             self._buffer.set_state(state[REPLAY_BUFFER_STATE])
 
 
+def _register() -> None:
+    # At import, as rllib_mappg.mappg does (see there).
+    from ray.tune.registry import register_trainable
+
+    from rllib_mappg.envs import register_envs
+
+    register_envs()
+    register_trainable("MADDPG", MADDPG)
+
+
+_register()
+
 __all__: List[str] = ["MADDPG", "MADDPGConfig", "MADDPG_RESULTS"]

@@ -489,3 +489,19 @@ class MAPPO(MAPPG):
     @override(Algorithm)
     def get_default_config(cls) -> MAPPOConfig:
         return MAPPOConfig()
+
+
+def _register() -> None:
+    # At import, so that Tune finds "MAPPG"/"MAPPO" and the envs by name in any process
+    # that has this module loaded: a driver using the classes, and a worker unpickling
+    # a config whose class lives here.
+    from ray.tune.registry import register_trainable
+
+    from rllib_mappg.envs import register_envs
+
+    register_envs()
+    register_trainable("MAPPG", MAPPG)
+    register_trainable("MAPPO", MAPPO)
+
+
+_register()

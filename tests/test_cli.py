@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from rllib_mappg.cli import iteration_line, main
+from rllib_mappg.cli import iteration_line, main, progress_text, trial_label
 
 TINY = textwrap.dedent("""\
     tiny-spread:
@@ -112,17 +112,102 @@ def test_iteration_line_shows_aux_metrics():
     assert "aux_value_loss 0.2500" in line and "aux_critic_loss 0.5000" in line
 
 
+def test_progress_text_gives_share_elapsed_and_eta():
+    result = {"num_env_steps_sampled_lifetime": 500, "training_iteration": 1, "time_total_s": 100.0}
+    assert progress_text(result, {"num_env_steps_sampled_lifetime": 2000}) == (
+        "25.0% of 2k env steps | elapsed 0:01:40, ETA 0:05:00")
+    # Tune stops at the first criterion reached: the one nearest its limit speaks.
+    assert progress_text(result, {"num_env_steps_sampled_lifetime": 2_000_000,
+                                  "training_iteration": 4}) == (
+        "25.0% of 4 iterations | elapsed 0:01:40, ETA 0:05:00")
+    assert progress_text({**result, "training_iteration": 3}, {"training_iteration": 4,
+                                                                "time_total_s": 7200}) == (
+        "75.0% of 4 iterations | elapsed 0:01:40, ETA 0:00:33")
+    # A threshold on the return has no share; no ETA before the first step.
+    assert progress_text(result, {"env_runners/team_episode_return_mean": -130}) == "elapsed 0:01:40"
+    assert progress_text({"time_total_s": 5.0}, {"training_iteration": 10}) == (
+        "0.0% of 10 iterations | elapsed 0:00:05")
+    line = iteration_line(result, {"num_env_steps_sampled_lifetime": 2000})
+    assert line.startswith("iter    1 | env steps       500 | 25.0% of 2k env steps | elapsed")
+
+
+def test_sweep_lines_are_labelled_with_the_searched_values():
+    class Trial:
+        trial_id = "5ad86_00001"
+        evaluated_params = {"aux_interval": 2, "md_t_end": 0.05, "env_config/N": 6}
+
+    assert trial_label(Trial()) == "aux_interval=2 md_t_end=0.05 env_config.N=6"
+    Trial.evaluated_params = {}
+    assert trial_label(Trial()) == "5ad86_00001"
+
+
+def test_name_and_stop_timesteps_override_the_file(tmp_path, capsys):
+    from rllib_mappg.cli import build_parser, train_file_experiments
+
+    path = write(tmp_path, TINY)
+    args = build_parser().parse_args(["train", "file", path, "--name", "again",
+                                      "--stop-timesteps", "300"])
+    (name, exp), = train_file_experiments(args).items()
+    assert name == "again" and exp["stop"] == {"num_env_steps_sampled_lifetime": 300}
+    args = build_parser().parse_args(["train", "file", path, "--stop-timesteps", "300",
+                                      "--stop", '{"training_iteration": 9}'])
+    (exp,) = train_file_experiments(args).values()
+    assert exp["stop"] == {"training_iteration": 9, "num_env_steps_sampled_lifetime": 300}
+    code, err = run_main(capsys, "train", "file", path, "--stop-timesteps", "0")
+    assert code == 2 and "--stop-timesteps must be a positive number" in err
+    code, err = run_main(capsys, "train", "file", path, "--name", "a/b")
+    assert code == 2 and "not a usable folder name" in err
+    two = write(tmp_path, TINY + TINY.replace("tiny-spread:", "tiny-two:"), "two.yaml")
+    code, err = run_main(capsys, "train", "file", two, "--name", "x")
+    assert code == 2 and "holds 2 (tiny-spread, tiny-two)" in err
+
+
+def test_a_missing_logger_package_names_its_extra(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "wandb", None)
+    monkeypatch.setitem(sys.modules, "mlflow", None)
+    path = write(tmp_path, TINY)
+    code, err = run_main(capsys, "train", "file", path, "--wandb-project", "p",
+                         "--storage-path", str(tmp_path / "out"))
+    assert code == 2 and "rllib-mappg[wandb]" in err
+    code, err = run_main(capsys, "train", "file", path, "--mlflow-uri", str(tmp_path / "mlruns"),
+                         "--storage-path", str(tmp_path / "out"))
+    assert code == 2 and "rllib-mappg[mlflow]" in err
+    assert not (tmp_path / "out" / "tiny-spread").exists()
+
+
+def test_version_and_help_load_neither_torch_nor_rllib():
+    from importlib import metadata
+
+    import rllib_mappg
+
+    probe = ("import sys, contextlib, io\n"
+             "from rllib_mappg.cli import build_parser\n"
+             "out = io.StringIO()\n"
+             "with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):\n"
+             "    build_parser().parse_args(['--version'])\n"
+             "print(out.getvalue().strip())\n"
+             "print('torch' in sys.modules, 'ray.rllib' in sys.modules)\n")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    version, loaded = proc.stdout.strip().splitlines()
+    assert version.startswith(f"rllib-mappg {rllib_mappg.__version__} (ray ")
+    assert metadata.version("rllib-mappg") == rllib_mappg.__version__
+    assert loaded == "False False"
+
+
 def test_train_file_end_to_end_writes_a_checkpoint(tmp_path):
     exe = Path(sys.executable).with_name("rllib")
     cmd = [str(exe) if exe.exists() else sys.executable, *([] if exe.exists() else ["-m", "rllib_mappg.cli"]),
            "train", "file", write(tmp_path, TINY), "--storage-path", str(tmp_path / "out"),
-           "--stop", json.dumps({"training_iteration": 2})]
+           "--stop", json.dumps({"training_iteration": 2}), "--name", "renamed"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
                           env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     lines = [l for l in proc.stdout.splitlines() if l.startswith("iter ")]
     assert len(lines) == 2
     assert "md_beta" in lines[1] and "aux_value_loss" in lines[1]
+    assert "100.0% of 2 iterations | elapsed" in lines[1] and "50.0% of 2 iterations" in lines[0]
+    assert (tmp_path / "out" / "renamed").is_dir() and not (tmp_path / "out" / "tiny-spread").exists()
     ckpt = [l.split(": ", 1)[1] for l in proc.stdout.splitlines() if l.startswith("Final checkpoint: ")]
     assert len(ckpt) == 1 and Path(ckpt[0]).is_dir()
     trial_dir = Path(ckpt[0]).parent
@@ -148,8 +233,9 @@ def test_grid_sweep_runs_two_trials_with_tune_outputs(tmp_path):
         assert list(trial.glob("checkpoint_*")), "no checkpoint"
         intervals.add(json.loads((trial / "params.json").read_text())["aux_interval"])
     assert intervals == {1, 2}
-    # One line per trial iteration, prefixed with the trial id.
-    assert len([l for l in proc.stdout.splitlines() if "] iter " in l]) == 2
+    # One line per trial iteration, labelled with the trial's searched value.
+    labelled = [l for l in proc.stdout.splitlines() if "] iter " in l]
+    assert sorted(l.split("]")[0] for l in labelled) == ["[aux_interval=1", "[aux_interval=2"]
 
 
 def test_samplers_in_yaml_become_tune_domains():

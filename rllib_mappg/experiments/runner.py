@@ -91,7 +91,9 @@ def validate_studies(studies: List[Study]) -> None:
     """Validates every cell's config in this process before any trial starts."""
     from ray.tune.registry import get_trainable_cls
 
-    import rllib_mappg  # noqa: F401  (registers the trainables)
+    from rllib_mappg import register_algorithms
+
+    register_algorithms()
 
     for study in studies:
         for task in study.tasks:
