@@ -336,6 +336,9 @@ def evaluate_checkpoint(
     env_config: Optional[Mapping[str, Any]] = None,
     seed: int = 0,
     trust_unverified: bool = False,
+    video: Any = None,
+    video_fps: Optional[float] = None,
+    video_max_frames: int = 500,
 ) -> Dict[str, Any]:
     """Runs ``episodes`` full episodes of a MAPPG/MAPPO/MADDPG checkpoint in this process.
 
@@ -351,13 +354,20 @@ def evaluate_checkpoint(
             action sampling with ``seed + i``.
         trust_unverified: also evaluate a checkpoint without a manifest (see
             :func:`load_checkpoint_config`).
+        video: a ``.gif`` or ``.mp4`` path: the first episode's frames (the reset
+            and every step, at most ``video_max_frames``) are written there; the env
+            is built with ``render_mode="rgb_array"``. ``.mp4`` needs imageio-ffmpeg
+            (the ``video`` extra).
+        video_fps: frames per second of the video (default: the env's
+            ``render_fps``, at most 50, GIF's limit).
 
     Returns:
         A JSON-serialisable dict: ``checkpoint``, ``algorithm``, ``env``,
         ``env_config`` (the one used), ``episodes``, ``explore``, ``seed``,
         ``team_return`` and ``episode_length`` (each ``{"mean", "std", "min",
         "max"}``; std is the population std), ``returns`` and ``lengths`` (per
-        episode, in order). Team return = one agent's return (see module doc).
+        episode, in order), and with ``video`` also ``video`` (its path) and
+        ``video_frames``. Team return = one agent's return (see module doc).
 
     Raises:
         FileNotFoundError, ValueError: bad path / not a MAPPG checkpoint (see
@@ -383,12 +393,17 @@ def evaluate_checkpoint(
                 "observations to the modules and does not apply it.", attr.lstrip("_"))
     merged_env_config = dict(config.env_config or {})
     merged_env_config.update(env_config or {})
+    video_path = _check_video_path(video) if video is not None else None
+    if video_path is not None:
+        merged_env_config["render_mode"] = "rgb_array"
+        _headless_mujoco_gl(config.env)
     modules = _load_modules(p)
     mapping_fn = config.policy_mapping_fn
 
     env = _build_env(config.env, merged_env_config)
     actors: Dict[str, _Actor] = {}
     returns, lengths = [], []
+    frames: Optional[list] = [] if video_path is not None else None
     try:
         agents = list(env.possible_agents)
         agent_module: Dict[str, str] = {}
@@ -405,7 +420,8 @@ def evaluate_checkpoint(
             for ep in range(int(episodes)):
                 torch.manual_seed(int(seed) + ep)
                 ep_return, ep_len = _run_episode(
-                    env, int(seed) + ep, agent_module, modules, actors, explore, config
+                    env, int(seed) + ep, agent_module, modules, actors, explore, config,
+                    frames=frames if ep == 0 else None, max_frames=int(video_max_frames),
                 )
                 returns.append(ep_return)
                 lengths.append(ep_len)
@@ -414,6 +430,11 @@ def evaluate_checkpoint(
 
     env_name = config.env if isinstance(config.env, str) else getattr(
         config.env, "__qualname__", repr(config.env))
+    extra: Dict[str, Any] = {}
+    if video_path is not None:
+        fps = video_fps or min(float(_render_fps(env)), 50.0)
+        write_video(frames or [], video_path, fps)
+        extra = {"video": str(video_path), "video_frames": len(frames or [])}
     return {
         "checkpoint": str(p),
         "algorithm": algo_cls.__name__,
@@ -426,12 +447,76 @@ def evaluate_checkpoint(
         "episode_length": _stats(lengths),
         "returns": [float(r) for r in returns],
         "lengths": [int(n) for n in lengths],
+        **extra,
     }
 
 
-def _run_episode(env, env_seed, agent_module, modules, actors, explore, config):
-    """One episode; returns (team return, length in env steps)."""
+#: Video file types ``--video`` writes, and the module (and distribution) each needs
+#: beyond imageio.
+VIDEO_SUFFIXES = {".gif": ("PIL", "pillow"), ".mp4": ("imageio_ffmpeg", "imageio-ffmpeg")}
+
+
+def _check_video_path(video: Any) -> Path:
+    path = Path(os.path.abspath(os.path.expanduser(str(video))))
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ValueError(f"video {path}: give a .gif or .mp4 file name, got {path.suffix or 'none'!r}.")
+    if not path.parent.is_dir():
+        raise ValueError(f"video {path}: the directory {path.parent} does not exist.")
+    module, dist = VIDEO_SUFFIXES[path.suffix.lower()]
+    try:
+        __import__(module)
+    except ImportError:
+        raise ValueError(f"Writing {path.suffix} videos needs {dist}: "
+                         "pip install 'rllib-mappg[video]'"
+                         + (", or write a .gif." if path.suffix.lower() == ".mp4" else ".")) from None
+    return path
+
+
+def _headless_mujoco_gl(env: Any) -> None:
+    # MuJoCo's default GL backend (glfw) needs a display; its offscreen EGL backend
+    # runs headless (software Mesa included). Only where the user chose nothing.
+    if env == "mamujoco" and not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
+        os.environ["MUJOCO_GL"] = "egl"
+        os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+
+def _render_fps(env: Any) -> float:
+    for holder in (env, getattr(env, "par_env", None), getattr(getattr(env, "par_env", None), "unwrapped", None)):
+        fps = (getattr(holder, "metadata", None) or {}).get("render_fps")
+        if fps:
+            return float(fps)
+    return 10.0
+
+
+def write_video(frames: list, path: Path, fps: float) -> None:
+    """Writes uint8 RGB ``frames`` to ``path`` (.gif: looping, via pillow; .mp4: H.264
+    via imageio-ffmpeg), through a temporary file so that a failed write leaves
+    nothing half-written."""
+    import imageio.v3 as iio
+
+    if not frames:
+        raise ValueError("No frames to write: the env's render() returned nothing.")
+    if any(f is None for f in frames):
+        raise ValueError("The env's render() returned None: it was not built with "
+                         "render_mode='rgb_array' (an env that cannot render?).")
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    try:
+        if path.suffix.lower() == ".gif":
+            iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
+        else:
+            iio.imwrite(tmp, np.stack(frames), extension=".mp4", fps=fps, plugin="FFMPEG")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _run_episode(env, env_seed, agent_module, modules, actors, explore, config,
+                 frames: Optional[list] = None, max_frames: int = 500):
+    """One episode; returns (team return, length in env steps). With ``frames``, appends
+    ``env.render()`` after the reset and after each step (up to ``max_frames``)."""
     obs, _ = env.reset(seed=env_seed)
+    if frames is not None:
+        frames.append(env.render())
     states: Dict[str, Any] = {}
     agent_returns: Dict[str, float] = {}
     done_agents: set = set()
@@ -469,6 +554,8 @@ def _run_episode(env, env_seed, agent_module, modules, actors, explore, config):
             break
         obs, rewards, terminateds, truncateds, _ = env.step(actions)
         length += 1
+        if frames is not None and len(frames) < max_frames:
+            frames.append(env.render())
         for agent, reward in rewards.items():
             agent_returns[agent] = agent_returns.get(agent, 0.0) + float(reward)
         if terminateds.get("__all__") or truncateds.get("__all__"):
@@ -499,9 +586,15 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--output", metavar="FILE.json",
                         help="Write the full results (per-episode returns and lengths) as JSON")
     parser.add_argument("--force", action="store_true",
-                        help="Overwrite --output if it exists")
+                        help="Overwrite --output / --video if they exist")
     parser.add_argument("--seed", type=int, default=0,
                         help="Episode i resets the env with seed + i (default 0)")
+    parser.add_argument("--video", metavar="FILE",
+                        help="Record the first episode to FILE (.gif, or .mp4 with the "
+                        "'video' extra); MaMuJoCo renders offscreen (MUJOCO_GL=egl by default "
+                        "without a display)")
+    parser.add_argument("--video-fps", type=float, metavar="FPS",
+                        help="Video frame rate (default: the env's, at most 50)")
     parser.add_argument("--trust-unverified", action="store_true",
                         help="Also load a checkpoint without rllib_mappg_manifest.json "
                         "(RLlib's own or an older version's) or one whose files no longer "
@@ -532,6 +625,30 @@ def summary_lines(result: Mapping[str, Any]) -> list[str]:
     ]
 
 
+def _check_output_file(flag: str, value: Optional[str], ckpt: Path, force: bool,
+                       example: str) -> Optional[Path]:
+    """The absolute path a file-writing flag names, or CLIError: never inside the
+    checkpoint, never a directory, never over an existing file without --force."""
+    if not value:
+        return None
+    path = Path(os.path.abspath(os.path.expanduser(value)))
+    if _is_within(path, ckpt.resolve()) or _is_within(path, ckpt):
+        raise CLIError(
+            f"{flag} {path} lies inside the checkpoint directory {ckpt}; the "
+            "evaluator never writes there. Choose a path outside it."
+        )
+    if path.is_dir():
+        raise CLIError(f"{flag} {path} is a directory; give a file name such as {example}.")
+    if path.exists() and not force:
+        raise CLIError(
+            f"{flag} {path} already exists and was left unchanged; pass --force "
+            "to overwrite it, or choose another file."
+        )
+    if not path.parent.is_dir():
+        raise CLIError(f"{flag} {path}: the directory {path.parent} does not exist.")
+    return path
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """``rllib evaluate``: prints a summary, writes JSON with ``--output``. Returns 0.
 
@@ -550,28 +667,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ValueError) as e:
         raise CLIError(str(e))
 
-    output = None
-    if args.output:
-        output = Path(os.path.abspath(os.path.expanduser(args.output)))
-        if _is_within(output, ckpt.resolve()) or _is_within(output, ckpt):
-            raise CLIError(
-                f"--output {output} lies inside the checkpoint directory {ckpt}; the "
-                "evaluator never writes there. Choose a path outside it."
-            )
-        if output.is_dir():
-            raise CLIError(f"--output {output} is a directory; give a file name such as eval.json.")
-        if output.exists() and not getattr(args, "force", False):
-            raise CLIError(
-                f"--output {output} already exists and was left unchanged; pass --force "
-                "to overwrite it, or choose another file."
-            )
-        if not output.parent.is_dir():
-            raise CLIError(f"--output {output}: the directory {output.parent} does not exist.")
+    force = bool(getattr(args, "force", False))
+    output = _check_output_file("--output", args.output, ckpt, force, "eval.json")
+    video = _check_output_file("--video", getattr(args, "video", None), ckpt, force, "episode.gif")
+    if getattr(args, "video_fps", None) is not None and args.video_fps <= 0:
+        raise CLIError(f"--video-fps must be > 0, got {args.video_fps}.")
 
     try:
         result = evaluate_checkpoint(
             ckpt, episodes=args.episodes, explore=args.explore,
             env_config=env_config or None, seed=args.seed, trust_unverified=trust,
+            video=video, video_fps=getattr(args, "video_fps", None),
         )
     except (FileNotFoundError, ValueError) as e:
         hint = ""
@@ -582,6 +688,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     for line in summary_lines(result):
         print(line, flush=True)
+    if video is not None:
+        print(f"Wrote {video} ({result['video_frames']} frames)", flush=True)
     if output is not None:
         tmp = output.with_name(f".{output.name}.tmp{os.getpid()}")
         try:

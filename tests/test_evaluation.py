@@ -510,3 +510,84 @@ def test_checkpoint_file_names_are_rllibs():
 
     assert evaluation._CHECKPOINT_JSON == Algorithm.METADATA_FILE_NAME
     assert evaluation._CTOR_FILE == Algorithm.CLASS_AND_CTOR_ARGS_FILE_NAME
+
+
+# ------------------------------------------------------------------- videos
+def read_gif(path: Path) -> np.ndarray:
+    import imageio.v3 as iio
+
+    return np.asarray(iio.imread(path, index=None))
+
+
+def test_video_of_a_trained_mpe_checkpoint_shows_the_episode(checkpoint, tmp_path, capsys):
+    video = tmp_path / "spread.gif"
+    args = ["rllib", "evaluate", str(checkpoint), "--episodes", "2", "--video", str(video)]
+    from rllib_mappg.cli import main
+
+    assert main(args[1:]) == 0
+    out = capsys.readouterr().out
+    frames = read_gif(video)
+    # The reset and each of the 25 steps of the first episode, 700 x 700 RGB (the GIF
+    # writer merges a frame identical to the one before into it: an agent at rest).
+    assert f"Wrote {video} (26 frames)" in out
+    assert 5 <= len(frames) <= 26 and frames.shape[1:] == (700, 700, 3)
+    for frame in frames:
+        assert (frame < 250).any(axis=-1).mean() > 0.005  # not blank: entities drawn
+    assert all(np.any(a != b) for a, b in zip(frames[:-1], frames[1:]))
+    # The episode itself is the one evaluated without a video (same seed, greedy).
+    plain = evaluate_checkpoint(checkpoint, episodes=2)
+    recorded = evaluate_checkpoint(checkpoint, episodes=2, video=tmp_path / "again.gif")
+    assert recorded["returns"] == plain["returns"] and recorded["video_frames"] == 26
+    # An existing video is kept unless --force.
+    assert main(args[1:]) == 2
+    assert "already exists and was left unchanged" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, match", [
+    ("out.avi", "give a .gif or .mp4 file name"),
+    ("missing/out.gif", "does not exist"),
+])
+def test_bad_video_paths_are_refused_before_any_episode(checkpoint, tmp_path, name, match):
+    with pytest.raises(ValueError, match=match):
+        evaluate_checkpoint(checkpoint, video=tmp_path / name)
+
+
+def test_video_refuses_the_checkpoint_directory_and_names_the_mp4_extra(checkpoint, tmp_path,
+                                                                          capsys, monkeypatch):
+    from rllib_mappg.cli import main
+
+    assert main(["evaluate", str(checkpoint), "--video", str(checkpoint / "v.gif")]) == 2
+    assert "inside the checkpoint directory" in capsys.readouterr().err
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
+    assert main(["evaluate", str(checkpoint), "--video", str(tmp_path / "v.mp4")]) == 2
+    assert "rllib-mappg[video]" in capsys.readouterr().err
+
+
+def test_video_of_a_walker_checkpoint_renders_offscreen(tmp_path, monkeypatch):
+    """MaMuJoCo through MuJoCo's offscreen renderer (EGL without a display)."""
+    config = tiny(env="mamujoco", share_policy=False,
+                  env_config={"scenario": "Walker2d", "agent_conf": "2x3", "max_episode_steps": 12})
+    algo = config.build_algo()
+    try:
+        algo.train()
+        algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+    probe = subprocess.run(
+        [sys.executable, "-c", "import os; os.environ.setdefault('MUJOCO_GL', 'egl'); "
+         "import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco/>'); mujoco.Renderer(m, 8, 8)"],
+        capture_output=True, text=True, timeout=120)
+    if probe.returncode != 0:
+        pytest.skip(f"no offscreen OpenGL here (MUJOCO_GL=egl): {probe.stderr.strip().splitlines()[-1]}")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    code = (f"from rllib_mappg.evaluation import evaluate_checkpoint\n"
+            f"r = evaluate_checkpoint({str(tmp_path / 'ckpt')!r}, episodes=1, "
+            f"video={str(tmp_path / 'walker.gif')!r})\n"
+            f"print(r['video_frames'], r['lengths'][0])\n")
+    proc = run_subprocess(code, tmp_path)
+    n_frames, length = map(int, proc.stdout.split()[-2:])
+    frames = read_gif(tmp_path / "walker.gif")
+    assert n_frames == length + 1 and 2 <= len(frames) <= n_frames
+    assert frames.shape[1:] == (480, 480, 3)
+    assert all(frame.std() > 5 for frame in frames)  # a scene, not a blank image
+    assert np.any(frames[0] != frames[-1])

@@ -76,6 +76,7 @@ _DEFAULTS: dict[str, Any] = {
     "agent_conf": "2x3",
     "agent_obsk": 1,
     "max_episode_steps": 1000,
+    "render_mode": None,
     **COMMON_CONFIG_DEFAULTS,
 }
 
@@ -183,6 +184,9 @@ class MaMuJoCoEnv(GlobalStateMultiAgentEnv):
             episode is truncated after it (terminated earlier if the robot
             falls, for tasks with a health check).
         time_in_state (bool, default False): see :class:`GlobalStateMultiAgentEnv`.
+        render_mode (str, default None): "rgb_array" makes ``render()`` return the
+            current frame (uint8 [480, 480, 3], MuJoCo's offscreen renderer; headless
+            machines need ``MUJOCO_GL=egl`` or ``osmesa`` in the environment).
         pad_observations (bool, default False), agent_id_in_obs (bool, default
             False): see :class:`GlobalStateMultiAgentEnv`; agents of e.g.
             HalfCheetah 6x1, Hopper 3x1 and Humanoid 9|8 have unequal obs sizes.
@@ -221,11 +225,19 @@ class MaMuJoCoEnv(GlobalStateMultiAgentEnv):
         if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
             raise ValueError(f"env_config['max_episode_steps'] must be a positive int, got {limit!r}.")
 
+        if cfg["render_mode"] not in (None, "rgb_array"):
+            raise ValueError(
+                f"env_config['render_mode'] must be None or 'rgb_array', got {cfg['render_mode']!r} "
+                "('rgb_array': env.render() returns the frame, rendered offscreen; on a "
+                "machine without a display set MUJOCO_GL=egl, or osmesa)."
+            )
+
         from gymnasium_robotics import mamujoco_v1
 
         try:
             par_env = mamujoco_v1.parallel_env(
-                scenario, agent_conf, agent_obsk=int(obsk), max_episode_steps=int(limit)
+                scenario, agent_conf, agent_obsk=int(obsk), max_episode_steps=int(limit),
+                render_mode=cfg["render_mode"],
             )
         except Exception as err:  # mamujoco raises bare Exception for bad configs
             raise ValueError(

@@ -113,6 +113,8 @@ MPE_SCENARIOS: dict[str, int | None] = {
 }
 MPE_VARIANTS = ("original", "mpe2")
 MPE_BACKENDS = ("mpe2", "numpy")
+#: What env_config["render_mode"] may be (frames for videos; no windows).
+MPE_RENDER_MODES = (None, "rgb_array")
 
 _SL = "simple_speaker_listener_v4"
 _RLLIB_METRIC_NOTE = (
@@ -131,6 +133,7 @@ _DEFAULTS: dict[str, Any] = {
     "dynamic_rescaling": False,
     "variant": "original",
     "backend": "numpy",
+    "render_mode": None,
     **COMMON_CONFIG_DEFAULTS,
 }
 
@@ -213,6 +216,7 @@ def make_raw_mpe(
     local_ratio: float | None = None,
     dynamic_rescaling: bool = False,
     variant: str = "original",
+    render_mode: str | None = None,
 ) -> Any:
     """Build the unwrapped mpe2 AEC env (``SimpleEnv``) exactly as :class:`MPEEnv` uses it.
 
@@ -226,6 +230,7 @@ def make_raw_mpe(
         "max_cycles": max_cycles,
         "continuous_actions": False,
         "dynamic_rescaling": dynamic_rescaling,
+        "render_mode": render_mode,
     }
     if scenario == "simple_spread_v3":
         kwargs["N"] = N
@@ -327,6 +332,12 @@ def parse_mpe_config(env_config: Mapping[str, Any] | None) -> dict[str, Any]:
             "('numpy': the package's vectorised MPE, 'mpe2': mpe2 itself)."
         )
 
+    if cfg["render_mode"] not in MPE_RENDER_MODES:
+        raise ValueError(
+            f"env_config['render_mode'] must be one of {list(MPE_RENDER_MODES)}, got "
+            f"{cfg['render_mode']!r} ('rgb_array': env.render() returns the frame as a "
+            "uint8 array; None: no frames)."
+        )
     fixed_n = MPE_SCENARIOS[scenario]
     n = cfg["N"]
     if fixed_n is None:
@@ -411,8 +422,12 @@ class MPEEnv(GlobalStateMultiAgentEnv):
             the package's vectorised MPE (``rllib_mappg.envs.vector_mpe``), which
             gives the same observations, states, rewards and, for the same seed, the
             same initial layouts (tested step by step), and which env runners step
-            for all their sub-envs at once (``VectorMPEEnv``). It does not render.
-            ``dynamic_rescaling`` has no effect there.
+            for all their sub-envs at once (``VectorMPEEnv``). It renders with
+            numpy (``rllib_mappg.envs.mpe_render``: mpe2's geometry and colours,
+            without mpe2's message text); ``dynamic_rescaling`` has no effect there.
+        render_mode (str, default None): "rgb_array" makes ``render()`` return the
+            current frame, uint8 [700, 700, 3] (``rllib evaluate --video``); None:
+            no frames. Both backends.
 
     Args:
         env_config: the keys above.
@@ -445,7 +460,7 @@ class MPEEnv(GlobalStateMultiAgentEnv):
                     f"env_config asks for {asked}: build the world from the same env_config "
                     "(rllib_mappg.envs.mpe.make_vector_mpe_world)."
                 )
-            par_env: Any = VectorMPEParallel(world, index)
+            par_env: Any = VectorMPEParallel(world, index, render_mode=cfg["render_mode"])
         else:
             if vector_world is not None:
                 raise ValueError("vector_world needs env_config['backend'] = 'numpy'.")
@@ -456,6 +471,7 @@ class MPEEnv(GlobalStateMultiAgentEnv):
                 local_ratio=local_ratio,
                 dynamic_rescaling=bool(cfg["dynamic_rescaling"]),
                 variant=variant,
+                render_mode=cfg["render_mode"],
             ))
         super().__init__(
             par_env,

@@ -388,13 +388,14 @@ class VectorMPEParallel:
     per-env check of the env adapter still runs.
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, world: VectorMPEWorld, index: int) -> None:
+    def __init__(self, world: VectorMPEWorld, index: int, render_mode: str | None = None) -> None:
         if not 0 <= int(index) < world.num_envs:
             raise ValueError(f"index {index!r} is outside the world's {world.num_envs} sub-envs.")
         self.world = world
         self.index = int(index)
+        self.render_mode = render_mode
         self.possible_agents: list[str] = list(world.agents)
         self.agents: list[str] = []
         self.state_space = world.state_space
@@ -457,11 +458,16 @@ class VectorMPEParallel:
     def state(self) -> np.ndarray:
         return self._state
 
-    def render(self) -> Any:
-        raise NotImplementedError(
-            "The numpy MPE backend does not render; build the env with env_config "
-            "backend='mpe2' to render."
-        )
+    def render(self) -> np.ndarray | None:
+        """This sub-env's frame as mpe2 draws it (``rllib_mappg.envs.mpe_render``),
+        uint8 [700, 700, 3], with ``render_mode="rgb_array"``; None without a mode."""
+        if self.render_mode is None:
+            return None
+        from rllib_mappg.envs.mpe_render import draw_frame, entity_colours, entity_sizes
+
+        w, i = self.world, self.index
+        colours = entity_colours(w.scenario, w.n_agents, w.n_landmarks, w.goal[i])
+        return draw_frame(w.pos[i], colours, entity_sizes(w.scenario, w.n_agents, w.n_landmarks))
 
     def close(self) -> None:
         pass

@@ -323,3 +323,53 @@ def test_a_users_own_mpe_registration_is_used_by_the_runners():
     finally:
         register_envs()
     assert make_vector_env("mpe", {}, 2) is not None
+
+
+@pytest.mark.parametrize("scenario, extra", [
+    ("simple_spread_v3", {"N": 3}), ("simple_spread_v3", {"N": 6}),
+    ("simple_speaker_listener_v4", {}), ("simple_reference_v3", {}),
+])
+def test_numpy_frames_match_mpe2s_renderer(scenario, extra):
+    """The same state drawn by mpe2 (pygame) and by the numpy backend: the same discs
+    in the same places and colours; only disc edges and mpe2's message text differ."""
+    from rllib_mappg.envs.mpe import MPEEnv
+
+    envs = [MPEEnv({"scenario": scenario, **extra, "backend": b, "render_mode": "rgb_array"})
+            for b in ("mpe2", "numpy")]
+    for env in envs:
+        env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        actions = {a: int(rng.integers(envs[0].action_space[a].n)) for a in envs[0].agents}
+        for env in envs:
+            env.step(actions)
+    theirs, ours = (env.render() for env in envs)
+    assert ours.shape == theirs.shape == (700, 700, 3) and ours.dtype == np.uint8
+    differ = np.any(ours != theirs, axis=-1)
+    assert np.any(theirs != 255, axis=-1).mean() > 0.005
+    # Where the frames differ: within 3 px of a disc's rim (rasterisation), or in the
+    # corner where mpe2 prints messages; nowhere else.
+    from rllib_mappg.envs.mpe_render import entity_sizes
+
+    world = envs[1].par_env.world
+    pos = world.pos[0]
+    cam = np.max(np.abs(pos))
+    xs = np.floor(pos[:, 0] / cam * 350) * 0.9 + 350
+    ys = np.floor(-pos[:, 1] / cam * 350) * 0.9 + 350
+    grid_y, grid_x = np.mgrid[0:700, 0:700] + 0.5
+    rim = np.zeros((700, 700), bool)
+    for x, y, r in zip(xs, ys, entity_sizes(scenario, world.n_agents, world.n_landmarks) * 350):
+        rim |= np.abs(np.hypot(grid_x - x, grid_y - y) - r) <= 3
+    text = np.zeros((700, 700), bool)
+    text[int(0.8 * 700):, : int(0.6 * 700)] = True
+    assert differ[~rim & ~text].sum() == 0
+
+
+def test_render_mode_is_checked_and_none_gives_no_frames():
+    from rllib_mappg.envs.mpe import MPEEnv
+
+    env = MPEEnv({"scenario": "simple_spread_v3"})
+    env.reset(seed=0)
+    assert env.render() is None
+    with pytest.raises(ValueError, match=r"render_mode.*'rgb_array'"):
+        MPEEnv({"scenario": "simple_spread_v3", "render_mode": "human"})
