@@ -603,7 +603,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     try:
         report = write_report(Path(args.results), Path(args.output) if args.output else None,
-                              metric=args.metric, finished_only=args.finished_only)
+                              metric=args.metric, finished_only=args.finished_only,
+                              marl_eval=Path(args.marl_eval) if args.marl_eval else None)
     except (FileNotFoundError, ValueError) as e:
         raise CLIError(str(e))
     print(f"Report: {report}")
@@ -680,7 +681,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.set_defaults(func=cmd_reproduce)
 
     report = sub.add_parser("report", help="Regenerate tables and figures from saved results.")
-    report.add_argument("results", help="Results root written by `rllib reproduce`")
+    report.add_argument("results", help="A folder of Tune trials: the --storage-path of `rllib "
+                        "reproduce` or `rllib train file` (runs and sweeps), or an earlier "
+                        "report's folder")
     report.add_argument("--output", help="Where to write the report (default: the results root)")
     report.add_argument("--finished-only", action="store_true",
                         help="Score only trials that reached their stop criterion (others "
@@ -689,6 +692,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="Score greedy evaluations (eval, default) or the training "
                         "iterations' team return (train, the official MAPPO code's logged "
                         "convention)")
+    report.add_argument("--marl-eval", metavar="FILE.json",
+                        help="Also write the histories as marl-eval's raw-data JSON (the "
+                        "format BenchMARL and EPyMARL results come in)")
     report.set_defaults(func=cmd_report)
     return parser
 

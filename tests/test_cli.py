@@ -236,6 +236,11 @@ def test_grid_sweep_runs_two_trials_with_tune_outputs(tmp_path):
     # One line per trial iteration, labelled with the trial's searched value.
     labelled = [l for l in proc.stdout.splitlines() if "] iter " in l]
     assert sorted(l.split("]")[0] for l in labelled) == ["[aux_interval=1", "[aux_interval=2"]
+    # rllib report reads the sweep's folder: one column per searched value.
+    assert main(["report", str(tmp_path / "out"), "--metric", "train"]) == 0
+    table = (tmp_path / "out" / "tiny-spread_table.md").read_text()
+    assert "| task | MAPPG aux_interval=1 | MAPPG aux_interval=2 |" in table
+    assert (tmp_path / "out" / "tiny-spread_curves.png").stat().st_size > 0
 
 
 def test_samplers_in_yaml_become_tune_domains():

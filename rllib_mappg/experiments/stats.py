@@ -101,3 +101,37 @@ def align(histories: Sequence[Tuple[Sequence[float], Sequence[float]]]
     steps = min((s for s, _ in histories), key=len)
     curves = np.stack([np.interp(steps, s, r) for s, r in histories])
     return steps, curves
+
+
+def iqm(scores: Sequence[float]) -> float:
+    """Interquartile mean (Agarwal et al., 2021): the mean of the middle 50% of the
+    scores, trimming a quarter from each end (fractional ends weighted as rliable's
+    ``aggregate_iqm`` does with scipy's ``trim_mean``)."""
+    values = np.asarray(scores, dtype=float).ravel()
+    if values.size == 0:
+        return float("nan")
+    return float(sps.trim_mean(values, proportiontocut=0.25))
+
+
+def stratified_bootstrap_ci(scores: np.ndarray, statistic=iqm, reps: int = 2000,
+                            level: float = 0.95, seed: int = 0) -> Tuple[float, float]:
+    """Percentile interval of ``statistic`` under the stratified bootstrap of
+    Agarwal et al. (2021): runs resampled with replacement within each task.
+
+    ``scores``: [runs, tasks] (one column: a plain bootstrap over runs). The
+    computation of rliable's ``get_interval_estimates`` (percentile method),
+    written out because rliable 1.2 needs arch < 8, which fails to import with the
+    pandas 3 that Ray's stack installs.
+    """
+    data = np.asarray(scores, dtype=float)
+    if data.ndim == 1:
+        data = data[:, None]
+    if data.size == 0:
+        return float("nan"), float("nan")
+    runs, tasks = data.shape
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, runs, size=(reps, runs, tasks))
+    samples = np.take_along_axis(np.broadcast_to(data, (reps, runs, tasks)), picks, axis=1)
+    values = np.array([statistic(sample) for sample in samples])
+    tail = (1 - level) / 2
+    return float(np.quantile(values, tail)), float(np.quantile(values, 1 - tail))

@@ -174,3 +174,76 @@ def test_two_trials_fit_on_two_cores():
     (study,) = select("laptop", tasks=["spread_3"])
     pgf = MAPPG.default_resource_request(trial_config(study, "spread_3", "MAPPG"))
     assert sum(b.get("CPU", 0) for b in pgf.bundles) <= 1.0
+
+
+def fake_tune_trial(experiment_dir, name, params, returns, key=("env_runners",)):
+    trial = experiment_dir / name
+    trial.mkdir(parents=True)
+    (trial / "params.json").write_text(json.dumps(params))
+    lines = []
+    for i, value in enumerate(returns):
+        result = {"num_env_steps_sampled_lifetime": (i + 1) * 100, "training_iteration": i + 1}
+        node = result
+        for part in key:
+            node = node.setdefault(part, {})
+        node["team_episode_return_mean"] = value
+        lines.append(json.dumps(result))
+    (trial / "result.json").write_text("\n".join(lines) + "\n")
+
+
+def test_a_sweep_folder_is_read_with_its_searched_values_as_columns(tmp_path):
+    """`rllib train file` layout: <storage>/<experiment>/<trial>/; the task from the
+    trial's env_config, the columns from what differs between the trials."""
+    exp = tmp_path / "runs" / "spread-aux-sweep"
+    base = {"env": "mpe", "env_config": {"scenario": "simple_spread_v3", "N": 3}, "lr": 7e-4}
+    for i, (interval, seed) in enumerate([(2, 0), (2, 1), (4, 0), (4, 1)]):
+        params = {**base, "aux_interval": interval, "seed": seed}
+        fake_tune_trial(exp, f"MAPPG_mpe_ab12c_0000{i}_{i}_aux_interval={interval}", params,
+                        [-150.0 - interval - seed] * 12)
+    # A second experiment in the same storage: MAPPO, no search.
+    fake_tune_trial(tmp_path / "runs" / "mappo-spread-3", "MAPPO_mpe_cd34e_00000_0",
+                    {**base, "use_aux_phase": False, "seed": 0}, [-160.0] * 12)
+    data = collect(tmp_path / "runs", metric="train")
+    assert set(data) == {"spread-aux-sweep", "mappo-spread-3"}
+    sweep = data["spread-aux-sweep"]["spread_3"]
+    assert sorted(sweep) == ["MAPPG aux_interval=2", "MAPPG aux_interval=4"]
+    assert sorted(sweep["MAPPG aux_interval=4"]) == [0, 1]
+    assert list(data["mappo-spread-3"]["spread_3"]) == ["MAPPO"]
+    assert main(["report", str(tmp_path / "runs"), "--metric", "train",
+                 "--output", str(tmp_path / "out")]) == 0
+    table = (tmp_path / "out" / "spread-aux-sweep_table.md").read_text()
+    assert "| task | MAPPG aux_interval=2 | MAPPG aux_interval=4 |" in table
+    assert "**-152.5 ± 0.7** (n=2)" in table
+    # The same scores' interquartile mean and its bootstrap interval.
+    assert "| spread_3 | -152.5 [-153.0, -152.0] | -154.5 [-155.0, -154.0] |" in table
+    assert (tmp_path / "out" / "spread-aux-sweep_curves.png").stat().st_size > 0
+
+
+def test_a_report_regenerates_from_its_histories_alone(tmp_path, capsys):
+    for seed in range(2):
+        fake_trial(tmp_path / "res", "mpe", "spread_3", "MAPPG", seed, [-120.0 - seed] * 12)
+        fake_trial(tmp_path / "res", "mpe", "spread_3", "MAPPO", seed, [-130.0 - 3 * seed] * 12)
+    write_report(tmp_path / "res", tmp_path / "committed")
+    first = (tmp_path / "committed" / "mpe_table.md").read_text()
+    # A fresh clone holds the report's files but no trial folders.
+    for name in ("mpe_table.md", "mpe_table.csv", "mpe_curves.png", "report.md"):
+        (tmp_path / "committed" / name).unlink()
+    assert main(["report", str(tmp_path / "committed")]) == 0
+    assert (tmp_path / "committed" / "mpe_table.md").read_text() == first
+    # Without histories of the metric asked for, the message says what it looked for.
+    assert main(["report", str(tmp_path / "committed"), "--metric", "train"]) == 2
+    assert "*_train_histories.csv" in capsys.readouterr().err
+
+
+def test_marl_eval_json_has_marl_evals_layout(tmp_path):
+    for seed in range(2):
+        fake_trial(tmp_path, "mpe", "spread_3", "MAPPG", seed, [-200.0 + i for i in range(12)])
+    out = tmp_path / "marl_eval.json"
+    assert main(["report", str(tmp_path), "--marl-eval", str(out)]) == 0
+    data = json.loads(out.read_text())
+    runs = data["mpe"]["spread_3"]["MAPPG"]
+    assert sorted(runs) == ["run_0", "run_1"]
+    run = runs["run_1"]
+    assert run["step_0"] == {"step_count": 100, "episode_return": [-200.0]}
+    assert run["step_11"] == {"step_count": 1200, "episode_return": [-189.0]}
+    assert run["absolute_metrics"]["episode_return"] == [-200.0 + i for i in range(2, 12)]

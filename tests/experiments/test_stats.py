@@ -58,3 +58,27 @@ def test_align_interpolates_onto_the_shortest_grid():
     steps, curves = align([([0, 10, 20], [0.0, 1.0, 2.0]), ([0, 20], [0.0, 4.0])])
     np.testing.assert_allclose(steps, [0, 20])
     np.testing.assert_allclose(curves, [[0.0, 2.0], [0.0, 4.0]])
+
+
+def test_iqm_by_hand():
+    from rllib_mappg.experiments.stats import iqm
+
+    # Four scores: the middle two, 2 and 3, whatever the outliers.
+    assert iqm([1, 2, 3, 4]) == 2.5 and iqm([-100, 2, 3, 10]) == 2.5
+    # Eight scores: the middle four.
+    assert iqm([0, 1, 2, 3, 4, 5, 6, 100]) == pytest.approx((2 + 3 + 4 + 5) / 4)
+    assert np.isnan(iqm([]))
+
+
+def test_stratified_bootstrap_resamples_runs_within_tasks():
+    from rllib_mappg.experiments.stats import iqm, stratified_bootstrap_ci
+
+    same = np.full((5, 2), 3.0)
+    assert stratified_bootstrap_ci(same) == (3.0, 3.0)
+    scores = np.array([[1.0, 10.0], [2.0, 20.0], [3.0, 30.0], [4.0, 40.0]])
+    low, high = stratified_bootstrap_ci(scores, reps=500)
+    assert scores.min() <= low < iqm(scores) < high <= scores.max()
+    assert stratified_bootstrap_ci(scores, reps=500) == (low, high)  # seeded
+    # Within-task resampling: a statistic of each column alone never mixes tasks.
+    first = stratified_bootstrap_ci(scores, statistic=lambda s: s[:, 0].max(), reps=200)
+    assert 1.0 <= first[0] <= first[1] <= 4.0
