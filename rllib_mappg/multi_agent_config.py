@@ -71,6 +71,48 @@ class MultiAgentEnvConfigMixin:
     ``torch_threads_per_learner`` (documented on each algorithm's config).
     """
 
+    @classmethod
+    def from_tuned_example(cls, name: str):
+        """A config holding one of the package's tuned examples, e.g.
+        ``MAPPGConfig.from_tuned_example("mappg_spread.yaml")``: the settings that
+        the package's results were measured with, ``base:`` files resolved; the
+        file's env and env_config too (change them with ``.environment(...)``).
+        ``MAPPGConfig()`` alone keeps the paper's literal network (ReLU MLP 2x64 and
+        a GRU, PyTorch's init, an MLP critic) and RLlib-style generic defaults.
+
+        Args:
+            name: a file under ``tuned_examples/``, e.g. "mappo_walker.yaml" or
+                "cluster/mappg_walker_32cpu.yaml" (not a sweep: search spaces are
+                Tune's, not a config's).
+
+        Raises:
+            ValueError: an unknown name (the message lists the files), or a file of
+                another algorithm family (a MADDPG file for MAPPGConfig).
+        """
+        from rllib_mappg.experiment_files import is_search_space, load_packaged_experiment
+        from rllib_mappg.experiments.spec import TUNED_EXAMPLES
+
+        if not isinstance(name, str) or not (TUNED_EXAMPLES / name).is_file():
+            names = sorted(p.name for p in TUNED_EXAMPLES.iterdir() if p.name.endswith(".yaml"))
+            raise ValueError(f"No tuned example {name!r}; choose one of {names}.")
+        experiment = load_packaged_experiment(TUNED_EXAMPLES, name)
+        config = cls()
+        runs = ("MADDPG",) if type(config).__name__ == "MADDPGConfig" else ("MAPPG", "MAPPO")
+        if experiment.get("run") not in runs:
+            raise ValueError(f"tuned_examples/{name} runs {experiment.get('run')}; "
+                             f"{cls.__name__} takes files that run {' or '.join(runs)}.")
+
+        def searched(d):
+            return any(is_search_space(v) or (isinstance(v, dict) and searched(v)) for v in d.values())
+
+        settings = dict(experiment.get("config") or {})
+        if searched(settings):
+            raise ValueError(f"tuned_examples/{name} holds search spaces: run it with "
+                             "`rllib train file` (Tune), or start from its base file.")
+        if experiment.get("env") is not None:
+            settings["env"] = experiment["env"]
+        return config.update_from_dict(settings)
+
     def update_from_dict(self, config_dict: Dict[str, Any]):
         # YAML files and Tune param_spaces write the networks' options as
         # `model_config: {...}`; AlgorithmConfig would try to set its read-only

@@ -110,3 +110,25 @@ def test_a_short_run_of_each_task_file_trains(name):
     assert modules == ({SHARED_POLICY_ID} if shared else {"speaker_0", "listener_0"})
     if exp["run"] == "MAPPG":
         assert results[-1]["mappg"]["aux_phase_ran"]
+
+
+def test_from_tuned_example_gives_the_files_settings_in_python():
+    from rllib_mappg import MADDPGConfig, MAPPGConfig
+
+    config = MAPPGConfig.from_tuned_example("mappg_speaker_listener.yaml")
+    exp = experiment("mappg_speaker_listener.yaml")
+    assert config.env == "mpe" and config.env_config == exp["config"]["env_config"]
+    assert config.num_epochs == 15 and config.adam_eps == 1e-5 and config.share_policy is False
+    assert config.model_config["activation"] == "tanh" and config.model_config["critic_gru_hidden"] == 64
+    config.validate()
+    # MAPPGConfig() alone: the paper's literal network.
+    plain = MAPPGConfig()
+    assert plain.model_config.get("activation", "relu") == "relu" and plain.adam_eps == 1e-8
+    assert MAPPGConfig.from_tuned_example("mappo_walker.yaml").use_aux_phase is False
+    assert MADDPGConfig.from_tuned_example("maddpg_reference.yaml").env_config["scenario"] == "simple_reference_v3"
+    with pytest.raises(ValueError, match=r"No tuned example 'mappg_sprad.yaml'; choose one of \[.*'mappg_spread.yaml'"):
+        MAPPGConfig.from_tuned_example("mappg_sprad.yaml")
+    with pytest.raises(ValueError, match="runs MADDPG; MAPPGConfig takes files that run MAPPG or MAPPO"):
+        MAPPGConfig.from_tuned_example("maddpg_spread.yaml")
+    with pytest.raises(ValueError, match="holds search spaces"):
+        MAPPGConfig.from_tuned_example("sweeps/mappg_spread_aux_sweep.yaml")
