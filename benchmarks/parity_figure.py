@@ -4,7 +4,7 @@ Reads the training team return (``env_runners/team_episode_return_mean``, the
 convention of the official code's logged "average episode rewards") of every trial
 under ``<results>/<study>/spread_3/<algo>/`` written by ``rllib reproduce --profile
 parity`` and plots the mean over seeds (band: min to max) with the official MAPPO
-points measured on the same machine (README "Results"), then prints the table of
+points measured on the same machine (docs/results.md), then prints the table of
 means at those points.
 
     python benchmarks/parity_figure.py results/parity --out results/parity/spread3_vs_official.png

@@ -14,7 +14,7 @@ class TeamReturnCallback(RLlibCallback):
     Every agent of the package's envs receives the same team reward, so RLlib's
     ``episode_return_mean`` (summed over agents) is ``n_agents`` times the team
     return. ``team_episode_return_mean`` is the number to compare with the MAPPO
-    and HARL papers (see README, "Return conventions").
+    and HARL papers (see docs/results.md, "Return conventions").
     """
 
     def on_episode_end(self, *, episode, prev_episode_chunks=None, metrics_logger=None,

@@ -140,7 +140,7 @@ class MultiAgentEnvConfigMixin:
                 hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
             raise ValueError(
                 f"Unknown {type(self).__name__} config key(s): {', '.join(hints)}. "
-                f"See README.md's options table or {type(self).__name__}'s docstring."
+                f"See docs/options.md or {type(self).__name__}'s docstring."
             )
 
     def _check_sampling_options(self) -> None:

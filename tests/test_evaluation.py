@@ -29,7 +29,7 @@ from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
 from tests.test_mappg import params, tiny
 
 ROOT = Path(__file__).resolve().parents[1]
-README = (ROOT / "README.md").read_text()
+EVALUATION_DOC = (ROOT / "docs" / "evaluation.md").read_text()
 RESULT_KEYS = {"checkpoint", "algorithm", "env", "env_config", "episodes", "explore", "seed",
                "team_return", "episode_length", "returns", "lengths"}
 STAT_KEYS = {"mean", "std", "min", "max"}
@@ -403,16 +403,16 @@ def test_one_module_acts_on_local_observations_without_ray(checkpoint, tmp_path)
 
 
 def readme_python_block(heading: str, index: int = 0) -> str:
-    section = README.split(f"\n{heading}\n", 1)[1].split("\n## ", 1)[0]
+    section = EVALUATION_DOC.split(f"\n{heading}\n", 1)[1].split("\n## ", 1)[0]
     return re.findall(r"```python\n(.*?)```", section, flags=re.S)[index]
 
 
 def test_readme_sections_sit_right_before_options():
-    evaluation = README.index("\n## Evaluation\n")
-    deploy = README.index("\n## Deploying one agent's policy\n")
-    options = README.index("\n## Options\n")
+    evaluation = EVALUATION_DOC.index("\n## Evaluation\n")
+    deploy = EVALUATION_DOC.index("\n## Deploying one agent's policy\n")
+    options = EVALUATION_DOC.index("\n## Options\n")
     assert evaluation < deploy < options
-    assert "\n## " not in README[deploy + 1:options]
+    assert "\n## " not in EVALUATION_DOC[deploy + 1:options]
 
 
 def test_readme_deployment_snippet_runs_and_matches_the_evaluator(checkpoint, tmp_path):

@@ -1,8 +1,12 @@
 """Multi-agent MuJoCo adapter (``gymnasium_robotics.mamujoco_v1``).
 
-Settings follow HARL / MAPPO's MaMuJoCo use: ``agent_obsk=1`` (each agent sees
-its own joints plus the joints one hop away), episode limit 1000 steps with
-truncation, the shared environment reward as the team reward.
+Observations: gymnasium-robotics' partial ones by default (``agent_obsk=1``: each
+agent sees its own joints plus the joints one hop away), or every agent the whole
+robot (``observation_rule="full"``), or as the HAPPO paper's code and PKU-MARL/HARL
+give them whatever their agent_obsk says, the MAPPG paper's setting
+(``observation_rule="happo"``: the whole robot plus a one-hot agent id, each vector
+normalised by its own mean and std). Episode limit 1000 steps with truncation, the
+shared environment reward as the team reward.
 
 Notes on mamujoco_v1 (gymnasium-robotics 1.4):
 - It wraps the Gymnasium MuJoCo ``-v5`` tasks; HARL's own MaMuJoCo copy builds
@@ -46,7 +50,16 @@ import numpy as np
 
 from rllib_mappg.envs.base import COMMON_CONFIG_DEFAULTS, GlobalStateMultiAgentEnv, check_config_keys
 
-__all__ = ["MaMuJoCoEnv", "MAMUJOCO_AGENT_CONFS", "MaMuJoCoParallel"]
+__all__ = ["MaMuJoCoEnv", "MAMUJOCO_AGENT_CONFS", "MaMuJoCoParallel", "OBSERVATION_RULES",
+           "znorm"]
+
+
+def znorm(x: np.ndarray) -> np.ndarray:
+    """``(x - mean(x)) / std(x)`` over one vector's own entries, as the HAPPO paper's
+    code and HARL normalise every observation and state (std 0: centred only)."""
+    x = np.asarray(x, dtype=np.float64)
+    std = float(x.std())
+    return (x - x.mean()) / (std if std > 0 else 1.0)
 
 #: Multi-agent factorizations that mamujoco_v1 accepts, per scenario.
 #: Left out: ManySegment* (they write generated XML files into the installed
@@ -71,10 +84,14 @@ MAMUJOCO_AGENT_CONFS: dict[str, tuple[str, ...]] = {
 # Reacher has no observation index map.
 _INDEXABLE_LOCAL_OBS = frozenset({"Ant", "HalfCheetah", "Humanoid", "HumanoidStandup", "Swimmer"})
 
+#: What ``env_config["observation_rule"]`` may be (see ``MaMuJoCoEnv``).
+OBSERVATION_RULES = ("mamujoco", "full", "happo")
+
 _DEFAULTS: dict[str, Any] = {
     "scenario": "Walker2d",
     "agent_conf": "2x3",
     "agent_obsk": 1,
+    "observation_rule": "mamujoco",
     "max_episode_steps": 1000,
     "render_mode": None,
     **COMMON_CONFIG_DEFAULTS,
@@ -92,9 +109,13 @@ class MaMuJoCoParallel:
         index_obs: Gather local observations from the task observation with
             mamujoco's ``observation_factorization`` (only valid for the tasks in
             ``_INDEXABLE_LOCAL_OBS``); otherwise use mamujoco's builder.
+        full_obs: every agent observes the whole task observation.
+        happo: every agent observes ``znorm([task observation, one-hot agent
+            id])`` and the state is ``znorm(task observation)`` (the HAPPO paper's
+            code and HARL's ``get_obs`` / ``get_state``).
     """
 
-    def __init__(self, par: Any, index_obs: bool) -> None:
+    def __init__(self, par: Any, index_obs: bool, full_obs: bool = False, happo: bool = False) -> None:
         self.par = par
         self.task = par.single_agent_env
         self.possible_agents: list[str] = list(par.possible_agents)
@@ -108,17 +129,30 @@ class MaMuJoCoParallel:
         covered = np.sort(np.concatenate(list(self._act_idx.values())))
         if not np.array_equal(covered, np.arange(self._n_act)):
             raise ValueError("mamujoco factorization does not assign every action exactly once.")
-        fac = par.observation_factorization if index_obs else None
+        fac = par.observation_factorization if index_obs and not (full_obs or happo) else None
         self._obs_idx = None if fac is None else {a: np.asarray(fac[a], dtype=np.intp) for a in self.possible_agents}
+        self._full, self._happo = bool(full_obs or happo), bool(happo)
+        n = len(self.possible_agents)
+        self._ids = {a: np.eye(n)[i] for i, a in enumerate(self.possible_agents)}
+        self._task_dim = int(self.task.observation_space.shape[0])
         self._state: np.ndarray | None = None
 
     def observation_space(self, agent: str) -> Any:
+        if self._full:
+            import gymnasium as gym
+
+            dim = self._task_dim + (len(self.possible_agents) if self._happo else 0)
+            return gym.spaces.Box(-np.inf, np.inf, (dim,), np.float64)
         return self.par.observation_space(agent)
 
     def action_space(self, agent: str) -> Any:
         return self.par.action_space(agent)
 
     def _local_obs(self, task_obs: np.ndarray) -> dict[str, np.ndarray]:
+        if self._happo:
+            return {a: znorm(np.concatenate([task_obs, one_hot])) for a, one_hot in self._ids.items()}
+        if self._full:
+            return {a: np.array(task_obs) for a in self.possible_agents}
         if self._obs_idx is None:
             return self.par._get_obs()
         return {a: task_obs[idx] for a, idx in self._obs_idx.items()}
@@ -155,7 +189,7 @@ class MaMuJoCoParallel:
         )
 
     def state(self) -> np.ndarray:
-        return self._state
+        return znorm(self._state) if self._happo else self._state
 
     def render(self) -> Any:
         return self.par.render()
@@ -179,7 +213,18 @@ class MaMuJoCoEnv(GlobalStateMultiAgentEnv):
             (2 agents x 3 joints), "6x1", "2x4", "4x2", "3x1", "9|8"; valid values
             per scenario in :data:`MAMUJOCO_AGENT_CONFS`.
         agent_obsk (int >= 0, default 1): graph distance (in joints) an agent
-            observes beyond its own joints.
+            observes beyond its own joints (observation_rule "mamujoco" only). None
+            is refused: gymnasium-robotics then makes one agent of the whole robot.
+        observation_rule (str, default "mamujoco"): "mamujoco" observes as
+            gymnasium-robotics builds it from ``agent_obsk``; "full": every agent
+            observes the whole task observation (the fully observable setting, the
+            state as is); "happo": as the HAPPO
+            paper's code and PKU-MARL/HARL do, whatever their agent_obsk says (the
+            setting the MAPPG paper follows): every agent observes the whole task
+            observation followed by its one-hot agent id, the vector normalised by
+            its own mean and std, and the state is the task observation normalised
+            the same way (``znorm``). With "full" and "happo" agent_obsk stays
+            unset, with "happo" agent_id_in_obs too.
         max_episode_steps (int, default 1000): episode limit in env steps; the
             episode is truncated after it (terminated earlier if the robot
             falls, for tasks with a health check).
@@ -219,8 +264,25 @@ class MaMuJoCoEnv(GlobalStateMultiAgentEnv):
                 f"Valid agent_confs for {scenario}: {list(valid_confs)}."
             )
         obsk = cfg["agent_obsk"]
+        if obsk is None:
+            raise ValueError(
+                "env_config['agent_obsk'] None makes gymnasium-robotics' mamujoco one single agent "
+                "that moves every joint. For every agent observing the whole robot, set "
+                "observation_rule: 'full' (or 'happo': the HAPPO paper's and HARL's normalised "
+                "observation with agent ids) and leave agent_obsk unset.")
         if isinstance(obsk, bool) or not isinstance(obsk, (int, np.integer)) or obsk < 0:
             raise ValueError(f"env_config['agent_obsk'] must be an int >= 0, got {obsk!r}.")
+        rule = cfg["observation_rule"]
+        if rule not in OBSERVATION_RULES:
+            raise ValueError(f"env_config['observation_rule'] must be one of {list(OBSERVATION_RULES)}, "
+                             f"got {rule!r}.")
+        if rule != "mamujoco" and "agent_obsk" in (env_config or {}):
+            raise ValueError(
+                f"env_config['agent_obsk'] does not apply with observation_rule {rule!r} (every "
+                "agent observes the whole robot); leave agent_obsk unset.")
+        if rule == "happo" and cfg["agent_id_in_obs"]:
+            raise ValueError("observation_rule 'happo' already ends each observation with the "
+                             "agent's one-hot id; leave agent_id_in_obs unset.")
         limit = cfg["max_episode_steps"]
         if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
             raise ValueError(f"env_config['max_episode_steps'] must be a positive int, got {limit!r}.")
@@ -236,7 +298,8 @@ class MaMuJoCoEnv(GlobalStateMultiAgentEnv):
 
         try:
             par_env = mamujoco_v1.parallel_env(
-                scenario, agent_conf, agent_obsk=int(obsk), max_episode_steps=int(limit),
+                scenario, agent_conf, agent_obsk=int(obsk) if rule == "mamujoco" else 0,
+                max_episode_steps=int(limit),
                 render_mode=cfg["render_mode"],
             )
         except Exception as err:  # mamujoco raises bare Exception for bad configs
@@ -248,7 +311,8 @@ class MaMuJoCoEnv(GlobalStateMultiAgentEnv):
         self.scenario = scenario
         self.agent_conf = agent_conf
         super().__init__(
-            MaMuJoCoParallel(par_env, index_obs=scenario in _INDEXABLE_LOCAL_OBS),
+            MaMuJoCoParallel(par_env, index_obs=scenario in _INDEXABLE_LOCAL_OBS,
+                             full_obs=rule != "mamujoco", happo=rule == "happo"),
             pad_observations=cfg["pad_observations"],
             agent_id_in_obs=cfg["agent_id_in_obs"],
             time_in_state=cfg["time_in_state"],

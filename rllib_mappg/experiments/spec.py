@@ -141,7 +141,7 @@ PROFILES: Dict[str, List[Study]] = {
               2, 100_000, 2, 4),
     ],
     # Parity with the official MAPPO code at 1M env steps (its curve measured on this
-    # machine: README "Results"): Spread-3 with 3 seeds, Walker2d 2x3 with 2, scored
+    # machine: docs/results.md): Spread-3 with 3 seeds, Walker2d 2x3 with 2, scored
     # on the training iterations' team return as the official code logs it.
     "parity": [
         Study("parity_mpe", ["spread_3"], ["MAPPO", "MAPPG", "MADDPG"], 3, 1_000_000, 50, 32,

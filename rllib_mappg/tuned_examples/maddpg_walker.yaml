@@ -4,9 +4,10 @@
 # Values as maddpg_spread.yaml (EPyMARL's maddpg.yaml; actor 2 x 400 from the paper's
 # footnote 1), except what continuous actions need and EPyMARL's discrete-only MADDPG
 # does not give: deterministic tanh actors with Gaussian exploration noise of std 0.1
-# in [-1, 1] units (DDPG's and FACMAC's value), constant; agent_obsk 0 as the other
-# Walker2d tuned examples; 1000-step episodes (buffer 1,250,000 transitions = 1,250
-# episodes; batch 400 transitions; one update per 25 env steps as on MPE).
+# in [-1, 1] units (DDPG's and FACMAC's value), constant; the HAPPO paper's observation
+# as mappg_walker.yaml (observation_rule: happo); 1000-step episodes (buffer 1,250,000
+# transitions = 1,250 episodes; batch 400 transitions; one update per 25 env steps as
+# on MPE).
 maddpg-walker2d-2x3:
   run: MADDPG
   env: mamujoco
@@ -16,7 +17,7 @@ maddpg-walker2d-2x3:
     env_config:
       scenario: Walker2d
       agent_conf: 2x3
-      agent_obsk: 0
+      observation_rule: happo
       max_episode_steps: 1000
     share_policy: false
     lr: 0.0005

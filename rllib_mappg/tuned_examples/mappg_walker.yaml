@@ -4,9 +4,14 @@
 # (lr and critic_lr 1e-3 with linear decay to 0 over the 10M budget, ppo_epoch 5,
 # 2 minibatches, clip 0.05 for the ratio and the value clip, entropy_coef 0, ValueNorm,
 # Huber delta 10, max_grad_norm 10, opti_eps 1e-5, orthogonal init, initial action std
-# sigmoid(1) * 0.5 = 0.37 (log_std_init -1.0), agent_obsk 0, episode limit 1000 with
-# proper time limits (bootstrap), gamma 0.99, gae_lambda 0.95); 20 rollout threads x
-# 200 steps there, 4000 env steps per update here. The paper leaves these open.
+# sigmoid(1) * 0.5 = 0.37 (log_std_init -1.0), episode limit 1000 with proper time
+# limits (bootstrap), gamma 0.99, gae_lambda 0.95); 20 rollout threads x 200 steps
+# there, 4000 env steps per update here. The paper leaves these open.
+# Observation: the paper's MaMuJoCo follows the HAPPO paper's specification, whose
+# code (and HARL's) gives every agent the whole robot state plus a one-hot agent id,
+# each vector normalised by its own mean and std, whatever agent_obsk says
+# (observation_rule: happo); mappg_walker_partial.yaml keeps gymnasium-robotics'
+# partial observation (agent_obsk 0).
 # Kept from the paper instead of HARL: one actor per agent (V.C; HARL shares), and the
 # actor MLP 2x64 + GRU (footnote 1; HARL: MLP [128,128,128], no RNN).
 # Aux phase: as mappg_spread.yaml (own Adam for the actors' aux steps: measured on
@@ -20,7 +25,7 @@ mappg-walker2d-2x3:
     env_config:
       scenario: Walker2d
       agent_conf: 2x3
-      agent_obsk: 0
+      observation_rule: happo
       max_episode_steps: 1000
     share_policy: false
     # [env steps, lr] pairs: linear decay (HARL's use_linear_lr_decay).

@@ -197,3 +197,51 @@ def test_rllib_env_checker():
     from ray.rllib.utils.pre_checks.env import check_multiagent_environments
 
     check_multiagent_environments(MaMuJoCoEnv({"scenario": "HalfCheetah", "agent_conf": "6x1"}))
+
+
+def test_full_and_happo_observation_rules_over_a_rollout():
+    """'full': every agent sees the task observation; 'happo': it followed by the
+    agent's one-hot id, normalised by its own mean and std (the HAPPO paper's code
+    and HARL's get_obs), the state normalised the same way (their get_state)."""
+    from rllib_mappg.envs.mamujoco import znorm
+
+    def z(x):
+        return (x - x.mean()) / x.std()
+
+    full = MaMuJoCoEnv({"scenario": "Walker2d", "observation_rule": "full"})
+    happo = MaMuJoCoEnv({"scenario": "Walker2d", "observation_rule": "happo"})
+    assert full.observation_space["agent_0"]["obs"].shape == (17,)
+    assert happo.observation_space["agent_1"]["obs"].shape == (19,)
+    rng = np.random.default_rng(0)
+    obs_f, _ = full.reset(seed=3)
+    obs_h, _ = happo.reset(seed=3)
+    for t in range(40):
+        task = full.par_env.task.unwrapped._get_obs()
+        for i, agent in enumerate(full.agents):
+            np.testing.assert_allclose(obs_f[agent]["obs"], task, rtol=1e-6, atol=1e-6)
+            one_hot = np.eye(2)[i]
+            np.testing.assert_allclose(obs_h[agent]["obs"], z(np.concatenate([task, one_hot])),
+                                       rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(obs_h[agent]["state"], z(task), rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(obs_f[agent]["state"], task, rtol=1e-6, atol=1e-6)
+        actions = {a: rng.uniform(-1, 1, 3).astype(np.float32) for a in full.agents}
+        obs_f, rew_f, term_f, trunc_f, _ = full.step(actions)
+        obs_h, rew_h, term_h, trunc_h, _ = happo.step(actions)
+        assert rew_f == rew_h and term_f == term_h
+        if term_f["__all__"]:
+            break
+    assert np.all(znorm(np.zeros(3)) == 0)  # a constant vector is centred, not divided by 0
+
+
+@pytest.mark.parametrize("cfg, needle", [
+    ({"agent_obsk": None}, "one single agent that moves every joint"),
+    ({"observation_rule": "happo", "agent_obsk": 1}, "does not apply with observation_rule 'happo'"),
+    ({"observation_rule": "full", "agent_obsk": 0}, "does not apply with observation_rule 'full'"),
+    ({"observation_rule": "happo", "agent_id_in_obs": True}, "already ends each observation"),
+    ({"observation_rule": "harl"}, "must be one of ['mamujoco', 'full', 'happo']"),
+    ({"render_mode": "human"}, "must be None or 'rgb_array'"),
+])
+def test_observation_options_say_what_to_change(cfg, needle):
+    with pytest.raises(ValueError) as e:
+        MaMuJoCoEnv({"scenario": "Walker2d", **cfg})
+    assert needle in str(e.value)
