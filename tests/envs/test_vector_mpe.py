@@ -210,8 +210,8 @@ def test_bad_actions_and_options_raise_clear_errors():
         MPEEnv({"backend": "jax"})
     with pytest.raises(ValueError, match="one request per sub-env"):
         vec.step_envs([good])
-    with pytest.raises(NotImplementedError, match="backend='mpe2' to render"):
-        MPEEnv({"backend": "numpy"}).render()
+    # Without a render_mode the numpy backend draws nothing (as mpe2 does).
+    assert MPEEnv({"backend": "numpy"}).render() is None
     with pytest.raises(ValueError, match="VectorMPEEnv is the numpy backend"):
         VectorMPEEnv({"backend": "mpe2"}, 2)
 
