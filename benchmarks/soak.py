@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Dict, List
 
-import yaml
+from rllib_mappg.experiment_files import load_experiment_file
 
 TUNED = Path(__file__).resolve().parents[1] / "tuned_examples" / "mappg_spread.yaml"
 
@@ -50,7 +50,7 @@ def main() -> None:
 
     from rllib_mappg import MAPPGConfig
 
-    (experiment,) = yaml.safe_load(TUNED.read_text()).values()
+    (experiment,) = load_experiment_file(TUNED).values()
     config = MAPPGConfig().update_from_dict(experiment["config"]).environment(experiment["env"])
     ray.init(include_dashboard=False, log_to_driver=False)
     algo = config.build_algo()

@@ -36,6 +36,8 @@ from typing import Dict, List, Optional
 
 import yaml
 
+from rllib_mappg.experiment_files import load_experiment_file
+
 ROOT = Path(__file__).resolve().parents[1]
 TUNED = ROOT / "tuned_examples" / "mappg_spread.yaml"
 QUICK = textwrap.dedent("""\
@@ -60,7 +62,7 @@ QUICK = textwrap.dedent("""\
 def _experiment(quick: bool, iterations: int) -> str:
     if quick:
         return QUICK
-    (name, exp), = yaml.safe_load(TUNED.read_text()).items()
+    (name, exp), = load_experiment_file(TUNED).items()
     exp["stop"] = {"training_iteration": iterations}
     return yaml.safe_dump({"faults": exp})
 

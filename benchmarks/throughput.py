@@ -165,11 +165,9 @@ def machine_info() -> Dict[str, Any]:
 
 def tuned_training(name: str, key: str = "tuned") -> Dict[str, Any]:
     """The tuned example's config (minus resources and env) for env ``name``."""
-    import yaml
+    from rllib_mappg.experiment_files import load_experiment_file
 
-    with open(os.path.join(REPO, ENVS[name][key])) as f:
-        spec = yaml.safe_load(f)
-    (experiment,) = spec.values()
+    (experiment,) = load_experiment_file(os.path.join(REPO, ENVS[name][key])).values()
     return {k: v for k, v in experiment["config"].items() if k not in _RESOURCE_KEYS}
 
 
