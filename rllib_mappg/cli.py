@@ -574,7 +574,7 @@ def cmd_train_file(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from rllib_mappg.experiments.report import write_report
-    from rllib_mappg.experiments.runner import run_studies
+    from rllib_mappg.experiments.runner import StudyInterrupted, run_studies
     from rllib_mappg.experiments.spec import select
 
     try:
@@ -584,7 +584,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         raise CLIError(str(e))
     root = Path(args.storage_path or f"./results/{args.profile}")
     try:
-        failed = run_studies(studies, root, printer=_make_printer()(many_trials=True))
+        failed = run_studies(studies, root, printer=_make_printer()(many_trials=True),
+                             on_ray_started=_stop_on_sigterm)
+    except StudyInterrupted:
+        print(f"rllib reproduce: interrupted; cells not yet started were left alone. Run "
+              f"the same command again to resume (finished cells are kept, unfinished "
+              f"trials continue from their last checkpoint, every "
+              f"{_checkpoint_freq()} iterations).", file=sys.stderr)
+        return 143 if _SIGTERM_RECEIVED else 130
     except CheckpointDamagedError as e:
         raise CLIError(f"{e} Nothing was changed; move that cell's folder aside to run it again.")
     except ValueError as e:
@@ -596,6 +603,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"{failed} trial(s) failed; see their error.txt under {root}", file=sys.stderr)
         return 1
     return 0
+
+
+def _checkpoint_freq() -> int:
+    from rllib_mappg.experiments.runner import CHECKPOINT_FREQ
+
+    return CHECKPOINT_FREQ
 
 
 def cmd_report(args: argparse.Namespace) -> int:

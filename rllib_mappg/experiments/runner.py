@@ -46,6 +46,25 @@ def _seeds_in(experiment_dir: Path) -> set:
     return seeds
 
 
+class StudyInterrupted(Exception):
+    """Ctrl+C (or SIGTERM) stopped a cell's trials before their budget: the study
+    stops there instead of going on to the next cell. ``failed``: trials that
+    failed before it."""
+
+    def __init__(self, failed: int):
+        super().__init__("interrupted")
+        self.failed = failed
+
+
+def _tally(results) -> int:
+    """Failed trials of a Tune ResultGrid; raises StudyInterrupted where a trial
+    neither failed nor reached its stop criterion (Tune returns so on Ctrl+C)."""
+    failed = sum(1 for r in results if r.error is not None)
+    if any(r.error is None and not (r.metrics or {}).get("done") for r in results):
+        raise StudyInterrupted(failed)
+    return failed
+
+
 def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> int:
     """Trains one (task, algo) cell over the study's seeds; returns failed trials.
 
@@ -64,8 +83,9 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
         restored = trim_logs_to_restore_points(str(experiment_dir))
         tuner = tune.Tuner.restore(str(experiment_dir), trainable=trainable,
                                    resume_unfinished=True, resume_errored=True)
-        failed += sum(1 for r in tuner.fit() if r.error is not None)
+        results = tuner.fit()
         realign_progress_csv(restored)
+        failed += _tally(results)
     missing = sorted(set(range(study.seeds_of(algo))) - _seeds_in(experiment_dir))
     if not missing:
         return failed
@@ -84,7 +104,7 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
             verbose=0,
         ),
     )
-    return failed + sum(1 for r in tuner.fit() if r.error is not None)
+    return failed + _tally(tuner.fit())
 
 
 def validate_studies(studies: List[Study]) -> None:
@@ -102,8 +122,12 @@ def validate_studies(studies: List[Study]) -> None:
                 config_cls().update_from_dict(trial_config(study, task, algo)).validate()
 
 
-def run_studies(studies: List[Study], root: Path, *, printer=None) -> int:
-    """Runs every cell of every study; returns the number of failed trials."""
+def run_studies(studies: List[Study], root: Path, *, printer=None, on_ray_started=None) -> int:
+    """Runs every cell of every study; returns the number of failed trials.
+
+    Raises:
+        StudyInterrupted: Ctrl+C / SIGTERM stopped a cell; later cells did not start.
+    """
     import ray
 
     validate_studies(studies)
@@ -113,6 +137,8 @@ def run_studies(studies: List[Study], root: Path, *, printer=None) -> int:
     runs.append(_run_info(studies))
     info_path.write_text(json.dumps(runs, indent=2, default=str))
     ray.init(ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
+    if on_ray_started is not None:
+        on_ray_started()
     failed = 0
     for study in studies:
         for task in study.tasks:

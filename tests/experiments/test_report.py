@@ -247,3 +247,29 @@ def test_marl_eval_json_has_marl_evals_layout(tmp_path):
     assert run["step_0"] == {"step_count": 100, "episode_return": [-200.0]}
     assert run["step_11"] == {"step_count": 1200, "episode_return": [-189.0]}
     assert run["absolute_metrics"]["episode_return"] == [-200.0 + i for i in range(2, 12)]
+
+
+def test_ctrl_c_stops_a_reproduction_and_the_same_command_resumes_it(tmp_path):
+    """Ctrl+C ends the study in the cell it stopped (exit 130), later cells never
+    start, and running the command again finishes everything."""
+    import signal
+
+    exe = Path(sys.executable).with_name("rllib")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    root = tmp_path / "res"
+    cmd = [str(exe), "reproduce", "--profile", "smoke", "--algos", "MAPPG", "MAPPO",
+           "--seeds", "1", "--timesteps", "2000", "--storage-path", str(root)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    for line in proc.stdout:
+        if "] iter    2 " in line:
+            proc.send_signal(signal.SIGINT)
+            break
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 130, out[-2000:] + err[-3000:]
+    assert "interrupted; cells not yet started were left alone" in err
+    assert (root / "mpe" / "spread_3" / "MAPPG").is_dir()
+    assert not (root / "mpe" / "spread_3" / "MAPPO").exists()
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    done = collect(root, finished_only=True)["mpe"]["spread_3"]
+    assert set(done) == {"MAPPG", "MAPPO"} and all(len(h) == 1 for h in done.values())
