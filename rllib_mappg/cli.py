@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
-from rllib_mappg.cli_common import CLIError, parse_json_object  # noqa: F401  (CLIError re-exported)
+from rllib_mappg.cli_common import CLIError, importable, parse_json_object  # noqa: F401  (CLIError re-exported)
 from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
 from rllib_mappg.experiment_files import ExperimentFileError, deep_update, load_experiment_file
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
@@ -320,18 +320,14 @@ def logger_callbacks(name: str, wandb_project: Optional[str] = None,
     the extra to install."""
     callbacks: List[Any] = []
     if wandb_project:
-        try:
-            import wandb  # noqa: F401
-        except ImportError:
+        if not importable("wandb"):
             raise CLIError("--wandb-project needs Weights & Biases: pip install "
                            "'rllib-mappg[wandb]' (then `wandb login`), or drop the flag.")
         from ray.air.integrations.wandb import WandbLoggerCallback
 
         callbacks.append(WandbLoggerCallback(project=wandb_project, group=name))
     if mlflow_uri:
-        try:
-            import mlflow  # noqa: F401
-        except ImportError:
+        if not importable("mlflow"):
             raise CLIError("--mlflow-uri needs MLflow: pip install 'rllib-mappg[mlflow]', "
                            "or drop the flag.")
         from ray.air.integrations.mlflow import MLflowLoggerCallback

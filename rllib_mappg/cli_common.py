@@ -1,4 +1,5 @@
-"""What the ``rllib`` subcommands share: the user-error type and JSON flag parsing.
+"""What the ``rllib`` subcommands share: the user-error type, JSON flag parsing and the
+check for an optional extra's package.
 
 Kept apart from ``cli.py`` so that subcommands defined elsewhere (``evaluation.py``)
 need not import the CLI that imports them.
@@ -6,6 +7,7 @@ need not import the CLI that imports them.
 
 from __future__ import annotations
 
+import importlib
 import json
 from typing import Any, Dict, Optional
 
@@ -26,3 +28,13 @@ def parse_json_object(text: Optional[str], flag: str, example: str = '{"key": 1}
     if not isinstance(value, dict):
         raise CLIError(f"{flag} must be a JSON object, e.g. '{example}', got {text!r}.")
     return value
+
+
+def importable(module: str) -> bool:
+    """Whether ``module`` (the package of an optional extra) imports here."""
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return False
+    return True
+

@@ -44,7 +44,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 
-from rllib_mappg.cli_common import CLIError, parse_json_object
+from rllib_mappg.cli_common import CLIError, importable, parse_json_object
 
 logger = logging.getLogger(__name__)
 
@@ -463,12 +463,10 @@ def _check_video_path(video: Any) -> Path:
     if not path.parent.is_dir():
         raise ValueError(f"video {path}: the directory {path.parent} does not exist.")
     module, dist = VIDEO_SUFFIXES[path.suffix.lower()]
-    try:
-        __import__(module)
-    except ImportError:
+    if not importable(module):
         raise ValueError(f"Writing {path.suffix} videos needs {dist}: "
                          "pip install 'rllib-mappg[video]'"
-                         + (", or write a .gif." if path.suffix.lower() == ".mp4" else ".")) from None
+                         + (", or write a .gif." if path.suffix.lower() == ".mp4" else "."))
     return path
 
 
