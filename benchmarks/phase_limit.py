@@ -18,9 +18,15 @@ the same data, on one core, in the same process:
   the actor's aux loss (``aux_policy_loss``) and the critic's extra epochs
   (``critic_error_sum``), stepped with plain Adam.
 
+With ``--threads 2`` the RLlib path runs the learner's default thread shards
+(``learner_thread_shards: auto``) and the plain loop is timed both in one pass on two
+intra-op threads and in two thread shards; the limit is the faster of the two.
+``--agents 3 6 8`` repeats everything for Spread-6 and Spread-8 (numpy MPE, the same
+tuned settings with N changed) and prints the scaling table.
+
 Usage (repository root, package virtualenv, quiet cores)::
 
-    python benchmarks/phase_limit.py --json results/throughput/phase_limit.json
+    python benchmarks/phase_limit.py --threads 2 --agents 3 6 8 --json phase_limit.json
 """
 
 from __future__ import annotations
@@ -37,9 +43,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from bench_common import tuned_mappg_config, write_json  # noqa: E402
 
 
-def build(quick: bool, threads: int = 1):
+def build(quick: bool, threads: int = 1, n_agents: int = 3):
     config = tuned_mappg_config("mappg_spread.yaml")
-    config.training(torch_threads_per_learner=threads)
+    config.environment(env_config={**config.env_config, "N": int(n_agents), "backend": "numpy"})
+    # The learner's default sharding for this thread count ("auto").
+    config.training(torch_threads_per_learner=threads, learner_thread_shards="auto")
     config.env_runners(num_env_runners=0, num_envs_per_env_runner=64 if not quick else 4)
     if quick:
         config.training(train_batch_size_per_learner=200, num_epochs=2)
@@ -65,6 +73,39 @@ def plain_policy_phase(learner, batch: Dict[str, Any], num_epochs: int, optims) 
         for mid, optim in optims.items():
             params = [p for g in optim.param_groups for p in g["params"]]
             torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+            optim.step()
+    return time.perf_counter() - t0
+
+
+def plain_sharded_policy_phase(learner, batch: Dict[str, Any], num_epochs: int, optims,
+                               pool) -> float:
+    """plain_policy_phase with each epoch's forward and backward passes split over the
+    thread shards of ``pool`` (rllib_mappg/torch/thread_shards.py), gradients summed."""
+    import torch
+
+    from rllib_mappg.mappg import CRITIC_MODULE_ID
+
+    cfg = learner.config
+    actor_ids = [mid for mid in batch if mid != CRITIC_MODULE_ID]
+    shards = pool.split(batch)
+    params = {mid: [p for g in optim.param_groups for p in g["params"]]
+              for mid, optim in optims.items()}
+    flat = [p for ps in params.values() for p in ps]
+
+    def shard_loss(shard, counts):
+        fwd = {mid: learner.module[mid].unwrapped().forward_train(shard[mid]) for mid in actor_ids}
+        losses, _ = learner._policy_phase_terms(fwd, shard, counts)
+        return {"loss": sum(losses.values())}
+
+    t0 = time.perf_counter()
+    for _ in range(num_epochs):
+        learner._update_value_norm(batch, actor_ids)
+        counts = learner._loss_counts(batch, actor_ids)
+        grads, _ = pool.gradients(shards, lambda sh: shard_loss(sh, counts), flat)
+        for p, g in zip(flat, grads):
+            p.grad = g
+        for mid, optim in optims.items():
+            torch.nn.utils.clip_grad_norm_(params[mid], cfg.grad_clip)
             optim.step()
     return time.perf_counter() - t0
 
@@ -117,26 +158,34 @@ def plain_aux_phase(learner, buffer, optims, kl_coeff: float) -> float:
     return time.perf_counter() - t0
 
 
-def measure(quick: bool = False, repeats: int = 3, threads: int = 1) -> Dict[str, Any]:
+def measure(quick: bool = False, repeats: int = 3, threads: int = 1,
+            n_agents: int = 3) -> Dict[str, Any]:
     """Times both phases through RLlib and as plain torch loops (Ray must be running)."""
     import torch
 
-    algo = build(quick, threads)
+    from rllib_mappg.torch.thread_shards import ThreadShards
+
+    algo = build(quick, threads, n_agents)
     learner = algo.learner_group._learner  # the local learner (num_learners=0)
     cfg = algo.config
     captured: List[Dict[str, Any]] = []
-    rllib_compute_losses = learner.compute_losses
+    rllib_update = learner._possibly_compiled_update
 
-    def capturing(*, fwd_out, batch):
+    # The first minibatch RLlib updates on (the learner connector's output as
+    # tensors), in one pass or in thread shards alike.
+    def capturing(batch, **kwargs):
         if not captured:
             captured.append(batch)
-        return rllib_compute_losses(fwd_out=fwd_out, batch=batch)
+        return rllib_update(batch, **kwargs)
 
-    learner.compute_losses = capturing
+    learner._possibly_compiled_update = capturing
     optims = {mid: torch.optim.Adam(learner.module[mid].unwrapped().parameters(), lr=cfg.lr,
                                     eps=cfg.adam_eps) for mid in learner.module.keys()}
     rows: Dict[str, List[float]] = {"policy_rllib": [], "policy_plain": [], "connector": [],
                                     "aux_rllib": [], "aux_plain": []}
+    pool = ThreadShards(threads) if threads > 1 else None
+    if pool is not None:
+        rows["policy_plain_shards"] = []
     try:
         for cycle in range(repeats + 1):  # the first cycle warms up
             for _ in range(cfg.aux_interval):
@@ -156,6 +205,10 @@ def measure(quick: bool = False, repeats: int = 3, threads: int = 1) -> Dict[str
                 connector = time.perf_counter() - t0
                 batch = {mid: captured[0][mid] for mid in captured[0]}
                 policy_plain = plain_policy_phase(learner, batch, cfg.num_epochs, optims)
+                if pool is not None and pool.split(batch) is not None:
+                    sharded = plain_sharded_policy_phase(learner, batch, cfg.num_epochs, optims, pool)
+                    if cycle:
+                        rows["policy_plain_shards"].append(sharded)
                 if cycle:
                     rows["policy_rllib"].append(policy_rllib)
                     rows["policy_plain"].append(policy_plain)
@@ -170,33 +223,74 @@ def measure(quick: bool = False, repeats: int = 3, threads: int = 1) -> Dict[str
                 rows["aux_plain"].append(aux_plain)
     finally:
         algo.stop()
-    return {"quick": quick, "repeats": repeats, "threads": threads,
+        if pool is not None:
+            pool.shutdown()
+    return {"quick": quick, "repeats": repeats, "threads": threads, "n_agents": n_agents,
+            "thread_shards": learner._thread_shards.num_shards if learner._thread_shards else 1,
             "train_batch": cfg.train_batch_size_per_learner, "num_epochs": cfg.num_epochs,
-            "aux_interval": cfg.aux_interval, "seconds": rows,
-            "medians": {k: statistics.median(v) for k, v in rows.items()}}
+            "aux_interval": cfg.aux_interval, "aux_epochs": cfg.aux_epochs,
+            "aux_critic_epochs": cfg.aux_critic_epochs, "seconds": rows,
+            "medians": {k: statistics.median(v) for k, v in rows.items() if v}}
+
+
+def policy_limit(result: Dict[str, Any]) -> float:
+    """The plain-torch policy phase: the faster of one pass and thread shards."""
+    med = result["medians"]
+    return min(med["policy_plain"], med.get("policy_plain_shards", float("inf")))
 
 
 def table(result: Dict[str, Any]) -> str:
     """Markdown: each phase through RLlib against its plain-torch limit."""
     med = result["medians"]
+    limit = policy_limit(result)
     less = med["policy_rllib"] - med["connector"]
-    return "\n".join([
-        f"MAPPG Spread-3 ({result['train_batch']} env steps x {result['num_epochs']} epochs per "
-        f"policy phase; aux phase on {result['aux_interval']} iterations), medians of "
-        f"{result['repeats']} cycles, {result['threads']} learner thread(s)",
+    lines = [
+        f"MAPPG Spread-{result.get('n_agents', 3)} ({result['train_batch']} env steps x "
+        f"{result['num_epochs']} epochs per policy phase; aux phase on "
+        f"{result['aux_interval']} iterations), medians of {result['repeats']} cycles, "
+        f"{result['threads']} learner thread(s), {result.get('thread_shards', 1)} thread "
+        f"shard(s) through RLlib",
         "",
         "| phase | through RLlib (s) | plain torch limit (s) | ratio |",
         "|---|---:|---:|---:|",
-        f"| policy phase | {med['policy_rllib']:.3f} | {med['policy_plain']:.3f} | "
-        f"{med['policy_rllib'] / med['policy_plain']:.2f}x |",
+        f"| policy phase | {med['policy_rllib']:.3f} | {limit:.3f} | "
+        f"{med['policy_rllib'] / limit:.2f}x |",
         f"| policy phase less the learner connector (GAE) | {less:.3f} | "
-        f"{med['policy_plain']:.3f} | {less / med['policy_plain']:.2f}x |",
+        f"{limit:.3f} | {less / limit:.2f}x |",
         f"| aux phase | {med['aux_rllib']:.3f} | {med['aux_plain']:.3f} | "
         f"{med['aux_rllib'] / med['aux_plain']:.2f}x |",
         "",
         f"learner connector alone (episodes to the padded batch, GAE with the recurrent "
-        f"critic): {med['connector']:.3f} s",
-    ])
+        f"critic): {med['connector']:.3f} s; plain-torch policy phase in one pass on "
+        f"{result['threads']} intra-op thread(s): {med['policy_plain']:.3f} s",
+    ]
+    if "policy_plain_shards" in med:
+        lines[-1] += f", in {result['threads']} thread shards: {med['policy_plain_shards']:.3f} s"
+    return "\n".join(lines)
+
+
+def scaling_table(results: List[Dict[str, Any]]) -> str:
+    """Markdown: learner seconds per 1,000 agent steps per epoch, by number of agents.
+
+    Agent steps: env steps x agents (the shared actor's rows, padding excluded). Policy
+    phase: one epoch = one pass over the iteration's batch. Aux phase: one epoch = one
+    pass of the actors' aux loss plus one of the critic's extra epochs over the
+    ``aux_interval`` buffered iterations.
+    """
+    lines = ["| agents | policy, RLlib | policy, plain limit | aux, RLlib | aux, plain | "
+             "connector (GAE) per 1,000 agent steps |",
+             "|---:|---:|---:|---:|---:|---:|"]
+    for r in results:
+        med = r["medians"]
+        k_steps = r["train_batch"] * r["n_agents"] / 1000.0
+        epochs = max(1, max(r["aux_epochs"], r["aux_critic_epochs"]))
+        aux_k = k_steps * r["aux_interval"] * epochs
+        lines.append(
+            f"| {r['n_agents']} | {med['policy_rllib'] / (k_steps * r['num_epochs']):.4f} | "
+            f"{policy_limit(r) / (k_steps * r['num_epochs']):.4f} | "
+            f"{med['aux_rllib'] / aux_k:.4f} | {med['aux_plain'] / aux_k:.4f} | "
+            f"{med['connector'] / k_steps:.4f} |")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> None:
@@ -204,19 +298,24 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=3, help="aux cycles timed (3)")
     parser.add_argument("--quick", action="store_true", help="tiny batch (numbers not meaningful)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads of the learner (1)")
+    parser.add_argument("--agents", type=int, nargs="+", default=[3],
+                        help="Spread sizes N to measure (3), e.g. --agents 3 6 8")
     parser.add_argument("--json", default="phase_limit.json", help="output file")
     args = parser.parse_args(argv)
     load_before = os.getloadavg()
 
     import ray
 
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    # A fresh local instance, also when a cluster runs on this machine.
+    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
-        result = measure(args.quick, args.repeats, args.threads)
+        results = [measure(args.quick, args.repeats, args.threads, n) for n in args.agents]
     finally:
         ray.shutdown()
-    print(table(result))
-    write_json(args.json, result, load_before=load_before)
+    for result in results:
+        print(table(result) + "\n")
+    print("Learner seconds per 1,000 agent steps per epoch\n\n" + scaling_table(results))
+    write_json(args.json, {"runs": results}, load_before=load_before)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ from bench_common import tuned_mappg_config  # noqa: E402
 def main() -> None:
     import ray
 
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
     config = tuned_mappg_config("mappg_spread.yaml")
     config.env_runners(num_env_runners=0, num_envs_per_env_runner=64).debugging(seed=0)
     algo = config.build_algo()

@@ -52,7 +52,7 @@ def main() -> None:
 
     (experiment,) = load_experiment_file(TUNED).values()
     config = MAPPGConfig().update_from_dict(experiment["config"]).environment(experiment["env"])
-    ray.init(include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", include_dashboard=False, log_to_driver=False)
     algo = config.build_algo()
     runner_pids = algo.env_runner_group.foreach_env_runner(
         lambda runner: os.getpid(), local_env_runner=False)

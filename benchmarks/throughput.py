@@ -79,8 +79,8 @@ ENVS: Dict[str, Dict[str, Any]] = {
         "label": "Spread-8, mpe2",
         "env": "mpe",
         "env_config": {"scenario": "simple_spread_v3", "N": 8, "backend": "mpe2"},
-        "tuned": "tuned_examples/mappg_spread.yaml",
-        "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
+        "tuned": "tuned_examples/mappg_spread8.yaml",
+        "tuned_maddpg": "tuned_examples/maddpg_spread8.yaml",
     },
     "spread3_numpy": {
         "label": "Spread-3, numpy MPE",
@@ -89,12 +89,19 @@ ENVS: Dict[str, Dict[str, Any]] = {
         "tuned": "tuned_examples/mappg_spread.yaml",
         "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
     },
+    "spread6_numpy": {
+        "label": "Spread-6, numpy MPE",
+        "env": "mpe",
+        "env_config": {"scenario": "simple_spread_v3", "N": 6, "backend": "numpy"},
+        "tuned": "tuned_examples/mappg_spread6.yaml",
+        "tuned_maddpg": "tuned_examples/maddpg_spread6.yaml",
+    },
     "spread8_numpy": {
         "label": "Spread-8, numpy MPE",
         "env": "mpe",
         "env_config": {"scenario": "simple_spread_v3", "N": 8, "backend": "numpy"},
-        "tuned": "tuned_examples/mappg_spread.yaml",
-        "tuned_maddpg": "tuned_examples/maddpg_spread.yaml",
+        "tuned": "tuned_examples/mappg_spread8.yaml",
+        "tuned_maddpg": "tuned_examples/maddpg_spread8.yaml",
     },
     "walker": {
         "label": "Walker2d 2x3",
@@ -585,28 +592,37 @@ def _fmt(x: float, nd: int = 0) -> str:
 TARGETS = {"mappg": 0.40, "mappo": 0.50}
 
 
-def ceilings(envs: Dict[str, Any], limit: Dict[str, Any]) -> Dict[str, Dict[str, float]]:
-    """(h): the fastest a loop that samples, then trains, could run on the envs whose
-    iteration row (g) timed (Spread-3: the tuned example's batch and networks; mpe2 or
-    the numpy MPE). Sampling runs at the faster of the two raw rates of (a) (one env
-    per process, or the runner's envs round-robin: for the numpy MPE its vector env,
-    which the lean runner outruns (a) with). Per aux cycle of K iterations of B env
-    steps (B, K and the limits in seconds from (g)), MAPPG:
+def limits_by_agents(results: Dict[str, Any]) -> Dict[int, Dict[str, Any]]:
+    """Row (g)'s runs by Spread size N (a saved run from before N was a parameter
+    holds one Spread-3 run)."""
+    limit = results.get("phase_limit") or {}
+    runs = limit.get("runs", [limit] if "medians" in limit else [])
+    return {int(r.get("n_agents", 3)): r for r in runs}
+
+
+def ceilings(envs: Dict[str, Any], limits: Dict[int, Dict[str, Any]]) -> Dict[str, Dict[str, float]]:
+    """(h): the fastest a loop that samples, then trains, could run on the Spread envs
+    whose size row (g) timed (the tuned example's batch and networks; mpe2 or the numpy
+    MPE). Sampling runs at the faster of the two raw rates of (a) (one env per
+    process, or the runner's envs round-robin: for the numpy MPE its vector env, which
+    the lean runner outruns (a) with). Per aux cycle of K iterations of B env steps (B,
+    K and the limits in seconds from (g)), MAPPG:
     K*B / (K*B / rate + K * policy limit + aux limit); MAPPO: B / (B / rate + policy
     limit). Shares are of (a), as the targets are."""
     out = {}
-    med = limit["medians"]
-    b, k = int(limit["train_batch"]), int(limit["aux_interval"])
     for name, r in envs.items():
         s = r.get("sampling", {})
         raw = s.get("raw", {}).get("steps_per_s")
         spec = ENVS.get(name, {})
-        if not raw or spec.get("tuned") != "tuned_examples/mappg_spread.yaml" \
-                or spec.get("env_config", {}).get("N") != 3:
+        limit = limits.get(spec.get("env_config", {}).get("N"))
+        if not raw or limit is None or spec.get("env") != "mpe":
             continue
+        med = limit["medians"]
+        b, k = int(limit["train_batch"]), int(limit["aux_interval"])
+        policy = phase_limit.policy_limit(limit)
         rate = max(raw, s.get("raw_vec", {}).get("steps_per_s", 0.0))
-        mappo = b / (b / rate + med["policy_plain"])
-        mappg = k * b / (k * b / rate + k * med["policy_plain"] + med["aux_plain"])
+        mappo = b / (b / rate + policy)
+        mappg = k * b / (k * b / rate + k * policy + med["aux_plain"])
         out[name] = {"mappg": mappg, "mappo": mappo, "mappg_over_raw": mappg / raw,
                      "mappo_over_raw": mappo / raw}
     return out
@@ -676,9 +692,15 @@ def tables(results: Dict[str, Any]) -> str:
             r = v[label]
             lines.append(f"| {label} | {_fmt(r['mpe2'])} | {_fmt(r['vector_env'])} | "
                          f"{r['vector_env'] / r['mpe2']:.1f}x | {_fmt(r['world'])} | {r['world'] / r['mpe2']:.0f}x |")
-    if results.get("phase_limit"):
+    limits = limits_by_agents(results)
+    for n in sorted(limits):
         lines.append("")
-        lines.append("(g) limit: " + phase_limit.table(results["phase_limit"]))
+        lines.append("(g) limit: " + phase_limit.table(limits[n]))
+    if len(limits) > 1:
+        lines.append("")
+        lines.append("(g) by number of agents: learner seconds per 1,000 agent steps per epoch")
+        lines.append("")
+        lines.append(phase_limit.scaling_table([limits[n] for n in sorted(limits)]))
     if results.get("ceilings"):
         lines.append("")
         lines.append("(h) ceiling of a sample-then-train iteration: env steps/s if sampling ran at "
@@ -734,7 +756,7 @@ def rerender(path: str) -> int:
     with open(path) as f:
         results = json.load(f)
     if results.get("phase_limit"):
-        results["ceilings"] = ceilings(results["envs"], results["phase_limit"])
+        results["ceilings"] = ceilings(results["envs"], limits_by_agents(results))
     publish(results, path)
     return 0
 
@@ -765,13 +787,16 @@ def main(argv=None) -> int:
     p.add_argument("--skip-training", action="store_true", help="only (a)-(c) (and (f))")
     p.add_argument("--skip-vector-mpe", action="store_true", help="leave out (f)")
     p.add_argument("--skip-limit", action="store_true", help="leave out (g)")
+    p.add_argument("--limit-agents", type=int, nargs="+", default=None,
+                   help="Spread sizes N that (g) times (3 6 8; --quick: 3)")
     p.add_argument("--json", default="throughput.json", help="output file (throughput.json)")
     args = p.parse_args(argv)
     if args.from_json:
         return rerender(args.from_json)
     q = args.quick
     args.envs = args.envs or (["spread3"] if q else ["spread3", "spread8", "spread3_numpy",
-                                                     "spread8_numpy", "walker"])
+                                                     "spread6_numpy", "spread8_numpy", "walker"])
+    args.limit_agents = args.limit_agents or ([3] if q else [3, 6, 8])
     args.repeats = args.repeats or (1 if q else 3)
     args.raw_seconds = args.raw_seconds or (1.0 if q else 5.0)
     args.sample_calls = args.sample_calls or (1 if q else 2)
@@ -799,8 +824,9 @@ def main(argv=None) -> int:
     from rllib_mappg.multi_agent_config import learner_torch_threads
 
     results["defaults"]["learner_threads"] = learner_torch_threads(defaults)
-    ray.init(num_cpus=os.cpu_count() or 2, include_dashboard=False, log_to_driver=False,
-             ignore_reinit_error=True)
+    # A fresh local instance, also when a cluster runs on this machine.
+    ray.init(address="local", num_cpus=os.cpu_count() or 2, include_dashboard=False,
+             log_to_driver=False, ignore_reinit_error=True)
     try:
         if not args.skip_vector_mpe:
             print("== numpy MPE, one core", flush=True)
@@ -829,9 +855,10 @@ def main(argv=None) -> int:
         if not args.skip_limit:
             threads = results["defaults"]["learner_threads"] or 1
             print(f"== (g) phase limit, {threads} learner thread(s)", flush=True)
-            results["phase_limit"] = phase_limit.measure(quick=q, repeats=1 if q else 3,
-                                                         threads=threads)
-            results["ceilings"] = ceilings(results["envs"], results["phase_limit"])
+            results["phase_limit"] = {"runs": [
+                phase_limit.measure(quick=q, repeats=1 if q else 3, threads=threads, n_agents=n)
+                for n in args.limit_agents]}
+            results["ceilings"] = ceilings(results["envs"], limits_by_agents(results))
     finally:
         ray.shutdown()
     results["driver_rss_mb"] = _maxrss_mb()

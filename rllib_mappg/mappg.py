@@ -87,6 +87,7 @@ MAPPG_RANGES = {
     "md_t_end": Range("float", low=0, low_open=True),
     "md_anneal_timesteps": Range("int", low=1),
     "aux_lr": Range("float", low=0, none_ok=True),
+    "learner_thread_shards": Range("int", low=1, also=("auto",)),
 }
 
 
@@ -137,6 +138,16 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
             made the Spread-3 policy phase 1.43x and the aux phase 1.63x faster
             on 2 cores; on a core that another process holds, a second thread
             makes updates slower, so shared-core layouts (fractional CPUs) get 1.
+        learner_thread_shards ("auto"): the policy phase's minibatches split into
+            this many shards of sequences, whose forward and backward passes run on
+            threads of their own (one torch thread each), their gradients summed
+            for one optimizer step on the whole minibatch's losses (the same step
+            up to float summation order). "auto": the learner's torch thread count
+            above (2 with the defaults); 1 runs each minibatch in one pass on
+            torch's intra-op threads. Minibatches with fewer than 16 sequences per
+            shard of a module, and runs with several learners, take one pass. On
+            2 cores the policy-phase step was 1.1-1.35x faster this way
+            (``torch/thread_shards.py``).
 
     Auxiliary phase (paper IV.C):
         use_aux_phase (True): False gives plain MAPPO from the same code.
@@ -191,6 +202,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         self.env_runner_cls = LeanMultiAgentEnvRunner
         self.use_lean_env_runner = True
         self.torch_threads_per_learner = "auto"
+        self.learner_thread_shards = "auto"
         self.callbacks_class = TeamReturnCallback
         self._model_config = {}
         # Policy phase.
@@ -250,6 +262,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         aux_optimizer: str = NotProvided,
         use_lean_env_runner: bool = NotProvided,
         torch_threads_per_learner: Optional[Union[int, str]] = NotProvided,
+        learner_thread_shards: Union[int, str] = NotProvided,
         **kwargs,
     ) -> "MAPPGConfig":
         """Sets MAPPG's training options (see the class docstring for each one)."""

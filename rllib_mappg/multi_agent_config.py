@@ -297,3 +297,13 @@ def learner_torch_threads(config) -> Optional[int]:
         cpus = 1.0 if per_learner == "auto" else float(per_learner)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(cores, int(cpus + 1e-9)))
+
+
+def learner_thread_shards(config) -> int:
+    """The thread shards per policy-phase minibatch ``learner_thread_shards`` asks
+    for: "auto" is :func:`learner_torch_threads` (1 when that is None); configs
+    without the option (MADDPG) get 1."""
+    shards = getattr(config, "learner_thread_shards", 1)
+    if shards == "auto":
+        shards = learner_torch_threads(config) or 1
+    return max(1, int(shards))

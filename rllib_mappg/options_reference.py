@@ -438,7 +438,9 @@ def _algo_section(spec: _AlgoSpec, sibling: _AlgoSpec) -> List[str]:
                    - ours - _INTERNAL)
     known = ours | rllib_names
     blocks = spec.blocks(known)
-    sibling_blocks = sibling.blocks(known)
+    # The sibling's docstring is cut at its own options too, so an option only it has
+    # does not run into the entry before it.
+    sibling_blocks = sibling.blocks(known | own_option_names(sibling.config_cls, sibling.ranges))
     rllib = _rllib_descriptions()
     rllib_defaults = {k: getattr(base, k) for k in rllib_names if hasattr(base, k)}
     cls_name = spec.config_cls.__name__

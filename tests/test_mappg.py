@@ -238,7 +238,7 @@ def test_aux_minibatches_are_sized_like_the_policy_phase(aux_minibatch_size, exp
     steps = []
     learner = algo.learner_group._learner
     original = learner._aux_actor_step
-    learner._aux_actor_step = lambda losses, ids: (steps.append(1), original(losses, ids))
+    learner._aux_actor_step = lambda *args: (steps.append(1), original(*args))
     try:
         for _ in range(3):
             algo.train()

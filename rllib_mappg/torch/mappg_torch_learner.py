@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from typing import Any, Dict, Iterator, Tuple
+from typing import Any, Dict, Iterator, Optional, Tuple
 
 import numpy as np
 import torch
@@ -20,20 +20,31 @@ from ray.rllib.utils.typing import ModuleID
 
 from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
 from rllib_mappg.mappg_learner import MAPPGLearner
-from rllib_mappg.multi_agent_config import learner_torch_threads
+from rllib_mappg.multi_agent_config import learner_thread_shards, learner_torch_threads
 from rllib_mappg.torch import distributed
 from rllib_mappg.torch.centralised_critic_torch_rl_module import ValueNorm
 from rllib_mappg.torch.mappg_torch_rl_module import AUX_VALUES
+from rllib_mappg.torch.thread_shards import ThreadShards
 
 
-def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+def masked_mean(x: torch.Tensor, mask: torch.Tensor,
+                count: Optional[torch.Tensor] = None) -> torch.Tensor:
     """Mean of ``x`` over ``mask``; 0 for an all-masked batch instead of 0/0 = NaN.
 
     RLlib turns the bootstrap step of an episode whose length is a multiple of
     max_seq_len into a chunk of its own with nothing unmasked in it.
+
+    ``count``: the denominator to use instead of this mask's count: the whole
+    minibatch's (see :func:`mask_count`) when ``x`` is one thread shard of it, so the
+    shards' terms add up to the minibatch's mean.
     """
     mask = mask.to(x.dtype)
-    return (x * mask).sum() / mask.sum().clamp(min=1.0)
+    return (x * mask).sum() / (mask_count(mask) if count is None else count)
+
+
+def mask_count(mask: torch.Tensor) -> torch.Tensor:
+    """The number of unmasked steps, at least 1 (masked_mean's denominator)."""
+    return mask.to(torch.float32).sum().clamp(min=1.0)
 
 
 def value_error_loss(err: torch.Tensor, use_huber: bool, huber_delta: float) -> torch.Tensor:
@@ -85,30 +96,36 @@ def aux_policy_loss(
     *,
     kl_coeff: float,
     aux_kl: str,
+    count: Optional[torch.Tensor] = None,
 ) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The actor's aux-phase loss (paper eq. 6, observation-based KL as in IV.C).
 
     ``mirror_descent``: mean (V_aux(s) - R)^2 + kl_coeff * KL(pi_theta || pi_theta_k);
     ``ppg``:            mean (V_aux(s) - R)^2 + kl_coeff * KL(pi_old || pi_theta) (eq. 3),
     with R the critic's value targets in ValueNorm's normalised scale (the scale
-    the critic regresses on), means over unmasked steps.
+    the critic regresses on), means over unmasked steps (over ``count`` steps
+    when ``batch`` is one thread shard of the minibatch, see :func:`masked_mean`).
 
     Returns (total loss, value term, mean KL).
     """
     mask = batch[Columns.LOSS_MASK]
     out = module.compute_aux_outputs(batch)
     target = value_norm.normalize(batch[Postprocessing.VALUE_TARGETS])
-    value_loss = masked_mean((out[AUX_VALUES] - target) ** 2, mask)
+    value_loss = masked_mean((out[AUX_VALUES] - target) ** 2, mask, count)
     dist_cls = module.get_train_action_dist_cls()
     new = dist_cls.from_logits(out[Columns.ACTION_DIST_INPUTS])
     old = dist_cls.from_logits(old_dist_inputs)
     kl = new.kl(old) if aux_kl == "mirror_descent" else old.kl(new)
-    kl = masked_mean(kl, mask)
+    kl = masked_mean(kl, mask, count)
     return value_loss + kl_coeff * kl, value_loss, kl
 
 
 #: Learner state key of the aux phase's own Adam states (``aux_optimizer="separate"``).
 AUX_OPTIMIZER_COMPONENT = "mappg_aux_optimizers"
+
+
+#: Aux-phase minibatch column: pi_theta_k's action distribution inputs of each row.
+OLD_DIST_INPUTS = "mappg_old_dist_inputs"
 
 
 def _take(batch: Dict[str, Any], idx: torch.Tensor) -> Dict[str, Any]:
@@ -128,6 +145,8 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         if threads and torch.get_num_threads() != int(threads):
             torch.set_num_threads(int(threads))
         super().build()
+        shards = learner_thread_shards(self.config)
+        self._thread_shards = ThreadShards(shards) if shards > 1 else None
         # The aux phase's own Adam per actor (aux_optimizer="separate"), made on first use.
         self._aux_optimizers: Dict[str, torch.optim.Optimizer] = {}
         self._sync_initial_weights()
@@ -138,6 +157,10 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         # optimizer step, which assume DDP-wrapped modules when num_learners > 1
         # (there are none: see ExplicitSyncLearnerMixin; compute_gradients() averages).
         self._compute_off_policyness(batch)
+        shards = (self._thread_shards.split(batch)
+                  if self._thread_shards is not None and distributed.world_size() == 1 else None)
+        if shards is not None:
+            return self._sharded_update(batch, shards)
         fwd_out = self.module.forward_train(batch)
         loss_per_module = self.compute_losses(fwd_out=fwd_out, batch=batch)
         gradients = self.compute_gradients(loss_per_module)
@@ -184,21 +207,31 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
                 params, eps=float(self.config.adam_eps))
         return self._aux_optimizers[module_id]
 
-    def _aux_actor_step(self, losses: Dict[str, torch.Tensor], module_ids) -> None:
+    def _aux_actor_step(self, losses: Dict[str, torch.Tensor], module_ids,
+                        grads: Optional[Dict[str, list]] = None) -> None:
         """One aux-phase gradient step of the actors in ``losses``.
 
         ``module_ids``: the actors this phase trains. With several learners all of
         them step on every learner (a learner without rows of a module in this
-        minibatch contributes zeros), so the learners stay identical.
+        minibatch contributes zeros), so the learners stay identical. ``grads``:
+        per actor, the gradients of its parameters (in ``parameters()`` order)
+        already computed by the thread shards, in place of ``losses``' backward.
         """
         if self.config.aux_optimizer == "shared":
-            self._gradient_step(losses)
+            if grads is None:
+                self._gradient_step(losses)
+            else:
+                self._apply_computed_gradients(grads)
             return
         synced = distributed.world_size() > 1
         optims = {mid: self._aux_optimizer(mid) for mid in (module_ids if synced else losses)}
         for optim in optims.values():
             optim.zero_grad(set_to_none=True)
-        if losses:
+        if grads is not None:
+            for mid, module_grads in grads.items():
+                for p, g in zip(self._module[mid].parameters(), module_grads):
+                    p.grad = g
+        elif losses:
             sum(losses.values()).backward()
         if synced:
             self._sync_gradients([
@@ -254,13 +287,10 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
                 "intact. Lower lr (or aux_lr), check the env's rewards and "
                 "observations for NaN/inf, or keep grad_clip set.")
 
-    @override(TorchLearner)
-    def compute_losses(self, *, fwd_out: Dict[str, Any], batch: Dict[str, Any]) -> Dict[str, Any]:
-        cfg = self.config
-        critic = self.module[CRITIC_MODULE_ID].unwrapped()
-        actor_ids = [mid for mid in fwd_out if mid != CRITIC_MODULE_ID]
+    def _update_value_norm(self, batch: Dict[str, Any], actor_ids) -> None:
         # MAPPO updates ValueNorm with every minibatch's targets, then trains on
         # the targets normalised by the updated statistics.
+        critic = self.module[CRITIC_MODULE_ID].unwrapped()
         targets = torch.cat([
             batch[mid][Postprocessing.VALUE_TARGETS][batch[mid][Columns.LOSS_MASK]]
             for mid in actor_ids
@@ -276,13 +306,31 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
                 critic.value_norm.update_moments(moments[0] / moments[2], moments[1] / moments[2])
         else:
             critic.value_norm.update(targets)
+
+    @staticmethod
+    def _loss_counts(batch: Dict[str, Any], actor_ids) -> Dict[str, torch.Tensor]:
+        """The denominators of the policy phase's means: each actor's unmasked steps,
+        and the critic's over all actors' critic rows (one V(s) loss for all)."""
+        counts = {mid: mask_count(batch[mid][Columns.LOSS_MASK]) for mid in actor_ids}
+        counts[CRITIC_MODULE_ID] = torch.stack([
+            critic_part(batch[mid])[Columns.LOSS_MASK].to(torch.float32).sum()
+            for mid in actor_ids]).sum().clamp(min=1.0)
+        return counts
+
+    def _policy_phase_terms(self, fwd_out: Dict[str, Any], batch: Dict[str, Any],
+                            counts: Dict[str, torch.Tensor]
+                            ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Dict[str, torch.Tensor]]]:
+        """The policy phase's losses per module and their logged terms, as means over
+        ``counts`` (the whole minibatch's, also when ``batch`` is one shard of it)."""
+        cfg = self.config
+        critic = self.module[CRITIC_MODULE_ID].unwrapped()
         losses: Dict[str, torch.Tensor] = {}
-        vf_sum = torch.zeros(())
-        vf_count = torch.zeros(())
-        for mid in actor_ids:
+        stats: Dict[str, Dict[str, torch.Tensor]] = {}
+        vf_loss = torch.zeros(())
+        for mid in (m for m in fwd_out if m != CRITIC_MODULE_ID):
             module_batch = batch[mid]
             module = self.module[mid].unwrapped()
-            mask = module_batch[Columns.LOSS_MASK]
+            mask, count = module_batch[Columns.LOSS_MASK], counts[mid]
             dist = module.get_train_action_dist_cls().from_logits(
                 fwd_out[mid][Columns.ACTION_DIST_INPUTS]
             )
@@ -292,10 +340,9 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             surrogate = torch.min(
                 ratio * adv, torch.clamp(ratio, 1 - cfg.clip_param, 1 + cfg.clip_param) * adv
             )
-            policy_loss = -masked_mean(surrogate, mask)
-            entropy = masked_mean(dist.entropy(), mask)
+            policy_loss = -masked_mean(surrogate, mask, count)
+            entropy = masked_mean(dist.entropy(), mask, count)
             losses[mid] = policy_loss - cfg.entropy_coeff * entropy
-            self._check_finite(losses[mid], "policy-phase loss", mid)
 
             critic_batch = critic_part(module_batch)
             values = critic.batch_values(critic_batch)
@@ -305,27 +352,63 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
                 old = critic_batch[Columns.VF_PREDS]
                 clipped = old + torch.clamp(values - old, -cfg.vf_clip_param, cfg.vf_clip_param)
                 err = torch.max(err, value_error_loss(target - clipped, cfg.use_huber, cfg.huber_delta))
-            maskf = critic_batch[Columns.LOSS_MASK].to(err.dtype)
-            vf_sum = vf_sum + (err * maskf).sum()
-            vf_count = vf_count + maskf.sum()
+            vf_loss = vf_loss + masked_mean(err, critic_batch[Columns.LOSS_MASK],
+                                            counts[CRITIC_MODULE_ID])
             with torch.no_grad():
-                clip_frac = masked_mean(((ratio - 1).abs() > cfg.clip_param).float(), mask)
-                approx_kl = masked_mean((ratio - 1) - torch.log(ratio), mask)
-            self.metrics.log_dict(
-                {
+                stats[mid] = {
                     "policy_loss": policy_loss.detach(),
                     "entropy": entropy.detach(),
-                    "clip_fraction": clip_frac,
-                    "approx_kl": approx_kl,
-                },
-                key=mid,
-                window=1,
-            )
-        vf_loss = vf_sum / vf_count.clamp(min=1.0)
-        self._check_finite(vf_loss, "critic loss", CRITIC_MODULE_ID)
+                    "clip_fraction": masked_mean(
+                        ((ratio - 1).abs() > cfg.clip_param).float(), mask, count),
+                    "approx_kl": masked_mean((ratio - 1) - torch.log(ratio), mask, count),
+                }
         losses[CRITIC_MODULE_ID] = cfg.vf_loss_coeff * vf_loss
-        self.metrics.log_value((CRITIC_MODULE_ID, "vf_loss"), vf_loss.detach(), window=1)
+        stats[CRITIC_MODULE_ID] = {"vf_loss": vf_loss.detach()}
+        return losses, stats
+
+    def _check_and_log(self, losses: Dict[str, torch.Tensor],
+                       stats: Dict[str, Dict[str, torch.Tensor]]) -> None:
+        for mid, loss in losses.items():
+            self._check_finite(loss, "critic loss" if mid == CRITIC_MODULE_ID
+                               else "policy-phase loss", mid)
+        for mid, values in stats.items():
+            self.metrics.log_dict(values, key=mid, window=1)
+
+    @override(TorchLearner)
+    def compute_losses(self, *, fwd_out: Dict[str, Any], batch: Dict[str, Any]) -> Dict[str, Any]:
+        actor_ids = [mid for mid in fwd_out if mid != CRITIC_MODULE_ID]
+        self._update_value_norm(batch, actor_ids)
+        losses, stats = self._policy_phase_terms(fwd_out, batch, self._loss_counts(batch, actor_ids))
+        self._check_and_log(losses, stats)
         return losses
+
+    def _sharded_update(self, batch: Dict[str, Any], shards) -> Tuple[Dict, Dict, Dict]:
+        """``_uncompiled_update`` with the forward and backward passes split over the
+        thread shards (see ``torch/thread_shards.py``): the same losses, means over
+        the whole minibatch, one optimizer step on the summed gradients."""
+        actor_ids = [mid for mid in batch if mid != CRITIC_MODULE_ID]
+        self._update_value_norm(batch, actor_ids)
+        counts = self._loss_counts(batch, actor_ids)
+
+        def shard_loss(shard):
+            losses, stats = self._policy_phase_terms(self.module.forward_train(shard), shard, counts)
+            return {"loss": sum(losses.values()),
+                    "losses": {mid: loss.detach() for mid, loss in losses.items()},
+                    "stats": stats}
+
+        refs = list(self._params)
+        grads, outs = self._thread_shards.gradients(
+            shards, shard_loss, [self._params[ref] for ref in refs])
+        losses = {mid: sum(out["losses"][mid] for out in outs) for mid in outs[0]["losses"]}
+        stats = {mid: {key: sum(out["stats"][mid][key] for out in outs) for key in keys}
+                 for mid, keys in outs[0]["stats"].items()}
+        # Raises before anything is applied, as compute_losses() does.
+        self._check_and_log(losses, stats)
+        for optim in self._optimizer_parameters:
+            optim.zero_grad(set_to_none=True)
+        gradients = {ref: g for ref, g in zip(refs, grads) if g is not None}
+        self.apply_gradients(self.postprocess_gradients(gradients))
+        return {}, losses, {}
 
     @override(TorchLearner)
     def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
@@ -337,6 +420,32 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         grads = self.compute_gradients(losses)
         grads = {ref: g for ref, g in grads.items() if g is not None}
         self.apply_gradients(self.postprocess_gradients(grads))
+
+    def _apply_computed_gradients(self, grads: Dict[str, list]) -> None:
+        """``_gradient_step`` for gradients the thread shards computed: per module
+        id, its parameters' gradients in ``parameters()`` order (None: unused)."""
+        for optim in self._optimizer_parameters:
+            optim.zero_grad(set_to_none=True)
+        by_param = {id(p): g for mid, module_grads in grads.items()
+                    for p, g in zip(self._module[mid].parameters(), module_grads)}
+        refs = {ref: by_param[id(p)] for ref, p in self._params.items()
+                if by_param.get(id(p)) is not None}
+        self.apply_gradients(self.postprocess_gradients(refs))
+
+    def _shard_gradients(self, shards, loss_fn, module_ids) -> Tuple[Dict[str, list], list]:
+        """The thread shards' summed gradients per module (``parameters()`` order)."""
+        params = {mid: list(self._module[mid].parameters()) for mid in module_ids}
+        flat, outs = self._thread_shards.gradients(
+            shards, loss_fn, [p for ps in params.values() for p in ps])
+        grads, start = {}, 0
+        for mid, ps in params.items():
+            grads[mid], start = flat[start:start + len(ps)], start + len(ps)
+        return grads, outs
+
+    def _aux_shards(self, minibatch: Dict[str, Dict[str, Any]]):
+        if self._thread_shards is None or distributed.world_size() > 1 or not minibatch:
+            return None
+        return self._thread_shards.split(minibatch)
 
     @contextlib.contextmanager
     def _aux_learning_rate(self, module_ids) -> Iterator[None]:
@@ -421,39 +530,68 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             for _ in range(int(cfg.aux_epochs)):
                 splits, num = self._minibatch_splits(data, num_chunks)
                 for j in range(num):
-                    losses = {}
-                    for mid, d in data.items():
-                        idx = splits[mid][j]
-                        if len(idx) == 0:
-                            continue
-                        loss, v_loss, kl = aux_policy_loss(
-                            actors[mid], _take(d, idx), old_dist_inputs[mid][idx],
-                            critic.value_norm, kl_coeff=kl_coeff, aux_kl=cfg.aux_kl,
-                        )
+                    minibatch = {mid: {**_take(d, splits[mid][j]),
+                                       OLD_DIST_INPUTS: old_dist_inputs[mid][splits[mid][j]]}
+                                 for mid, d in data.items() if len(splits[mid][j])}
+                    steps = {mid: mask_count(b[Columns.LOSS_MASK]) for mid, b in minibatch.items()}
+
+                    def actor_terms(mb, steps=steps):
+                        terms = {mid: aux_policy_loss(
+                            actors[mid], b, b[OLD_DIST_INPUTS], critic.value_norm,
+                            kl_coeff=kl_coeff, aux_kl=cfg.aux_kl, count=steps[mid])
+                            for mid, b in mb.items()}
+                        return {"loss": sum(t[0] for t in terms.values()),
+                                "terms": {mid: [t[0].detach(), t[1].detach(), t[2].detach()]
+                                          for mid, t in terms.items()},
+                                "losses": {mid: t[0] for mid, t in terms.items()}}
+
+                    shards = self._aux_shards(minibatch)
+                    if shards is None:
+                        out = actor_terms(minibatch)
+                        terms, losses, grads = out["terms"], out["losses"], None
+                    else:
+                        grads, outs = self._shard_gradients(shards, actor_terms, list(minibatch))
+                        terms = {mid: [sum(o["terms"][mid][i] for o in outs) for i in range(3)]
+                                 for mid in minibatch}
+                        losses = {mid: t[0] for mid, t in terms.items()}
+                    for mid, (loss, v_loss, kl) in terms.items():
                         self._check_finite(loss, "aux-phase loss", mid)
-                        losses[mid] = loss
                         record(mid, "aux_value_loss", v_loss)
                         record(mid, "aux_kl", kl)
                         record(mid, "aux_loss", loss)
                     if losses or synced:
-                        self._aux_actor_step(losses, module_ids)
+                        self._aux_actor_step(losses, module_ids, grads)
 
         for _ in range(int(cfg.aux_critic_epochs)):
             splits, num = self._minibatch_splits(data, num_chunks)
             for j in range(num):
-                err_sum = torch.zeros(())
-                count = torch.zeros(())
-                for mid, d in data.items():
-                    idx = splits[mid][j]
-                    if len(idx) == 0:
-                        continue
-                    mb_sum, mb_count = critic_error_sum(
-                        critic, _take(d, idx), use_huber=cfg.use_huber, huber_delta=cfg.huber_delta)
-                    err_sum = err_sum + mb_sum
-                    count = count + mb_count
-                critic_loss = err_sum / count.clamp(min=1.0)
-                self._check_finite(critic_loss, "aux-phase critic loss", CRITIC_MODULE_ID)
-                self._gradient_step({CRITIC_MODULE_ID: cfg.vf_loss_coeff * critic_loss})
+                minibatch = {mid: _take(d, splits[mid][j])
+                             for mid, d in data.items() if len(splits[mid][j])}
+                count = sum((critic_part(b)[Columns.LOSS_MASK].float().sum()
+                             for b in minibatch.values()), torch.zeros(()))
+
+                def critic_terms(mb, count=count):
+                    # A shard may hold no critic rows of a module (nothing to pass).
+                    err_sum = sum((critic_error_sum(critic, b, use_huber=cfg.use_huber,
+                                                    huber_delta=cfg.huber_delta)[0]
+                                   for b in mb.values()
+                                   if mb is minibatch or critic_part(b)[Columns.LOSS_MASK].shape[0]),
+                                  torch.zeros(()))
+                    critic_loss = err_sum / count.clamp(min=1.0)
+                    return {"loss": cfg.vf_loss_coeff * critic_loss,
+                            "critic_loss": critic_loss.detach()}
+
+                shards = self._aux_shards(minibatch)
+                if shards is None:
+                    out = critic_terms(minibatch)
+                    critic_loss = out["critic_loss"]
+                    self._check_finite(critic_loss, "aux-phase critic loss", CRITIC_MODULE_ID)
+                    self._gradient_step({CRITIC_MODULE_ID: out["loss"]})
+                else:
+                    grads, outs = self._shard_gradients(shards, critic_terms, [CRITIC_MODULE_ID])
+                    critic_loss = sum(o["critic_loss"] for o in outs)
+                    self._check_finite(critic_loss, "aux-phase critic loss", CRITIC_MODULE_ID)
+                    self._apply_computed_gradients(grads)
                 if count > 0:
                     record(CRITIC_MODULE_ID, "aux_critic_loss", critic_loss)
 
