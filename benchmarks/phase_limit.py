@@ -43,11 +43,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from bench_common import tuned_mappg_config, write_json  # noqa: E402
 
 
-def build(quick: bool, threads: int = 1, n_agents: int = 3):
+def build(quick: bool, threads: int = 1, n_agents: int = 3, shards="auto"):
     config = tuned_mappg_config("mappg_spread.yaml")
     config.environment(env_config={**config.env_config, "N": int(n_agents), "backend": "numpy"})
-    # The learner's default sharding for this thread count ("auto").
-    config.training(torch_threads_per_learner=threads, learner_thread_shards="auto")
+    # "auto": the learner's default sharding for this thread count.
+    config.training(torch_threads_per_learner=threads, learner_thread_shards=shards)
     config.env_runners(num_env_runners=0, num_envs_per_env_runner=64 if not quick else 4)
     if quick:
         config.training(train_batch_size_per_learner=200, num_epochs=2)
@@ -159,13 +159,13 @@ def plain_aux_phase(learner, buffer, optims, kl_coeff: float) -> float:
 
 
 def measure(quick: bool = False, repeats: int = 3, threads: int = 1,
-            n_agents: int = 3) -> Dict[str, Any]:
+            n_agents: int = 3, shards="auto") -> Dict[str, Any]:
     """Times both phases through RLlib and as plain torch loops (Ray must be running)."""
     import torch
 
     from rllib_mappg.torch.thread_shards import ThreadShards
 
-    algo = build(quick, threads, n_agents)
+    algo = build(quick, threads, n_agents, shards)
     learner = algo.learner_group._learner  # the local learner (num_learners=0)
     cfg = algo.config
     captured: List[Dict[str, Any]] = []
@@ -300,6 +300,8 @@ def main(argv=None) -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads of the learner (1)")
     parser.add_argument("--agents", type=int, nargs="+", default=[3],
                         help="Spread sizes N to measure (3), e.g. --agents 3 6 8")
+    parser.add_argument("--shards", default="auto",
+                        help="learner_thread_shards of the RLlib path (auto)")
     parser.add_argument("--json", default="phase_limit.json", help="output file")
     args = parser.parse_args(argv)
     load_before = os.getloadavg()
@@ -309,7 +311,8 @@ def main(argv=None) -> None:
     # A fresh local instance, also when a cluster runs on this machine.
     ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
-        results = [measure(args.quick, args.repeats, args.threads, n) for n in args.agents]
+        shards = args.shards if args.shards == "auto" else int(args.shards)
+        results = [measure(args.quick, args.repeats, args.threads, n, shards) for n in args.agents]
     finally:
         ray.shutdown()
     for result in results:

@@ -9,7 +9,8 @@ top functions by cumulative time over 3 calls (after one warm-up call).
 
 Usage (repository root, package virtualenv, quiet cores)::
 
-    python benchmarks/profile_learner_connector.py
+    python benchmarks/profile_learner_connector.py              # Spread-3
+    python benchmarks/profile_learner_connector.py --agents 8   # Spread-8
 """
 
 from __future__ import annotations
@@ -24,11 +25,18 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from bench_common import tuned_mappg_config  # noqa: E402
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    import argparse
+
     import ray
 
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--agents", type=int, default=3, help="Spread size N (3)")
+    parser.add_argument("--top", type=int, default=30, help="functions printed (30)")
+    args = parser.parse_args(argv)
     ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
     config = tuned_mappg_config("mappg_spread.yaml")
+    config.environment(env_config={**config.env_config, "N": args.agents, "backend": "numpy"})
     config.env_runners(num_env_runners=0, num_envs_per_env_runner=64).debugging(seed=0)
     algo = config.build_algo()
     try:
@@ -47,7 +55,7 @@ def main() -> None:
         profile.enable()
         run(copies)
         profile.disable()
-        pstats.Stats(profile).sort_stats("cumulative").print_stats(30)
+        pstats.Stats(profile).sort_stats("cumulative").print_stats(args.top)
     finally:
         algo.stop()
         ray.shutdown()

@@ -35,16 +35,17 @@ def _valid_rows(module_batch: Dict[str, Any], episode_lens: List[int], unpad) ->
 
 def _repeated_episodes(episodes: List[Any], n_units: List[int], state: torch.Tensor) -> np.ndarray:
     """Per agent episode, the index of the first agent episode of the same
-    multi-agent episode chunk (same start, same length) whose global-state rows
-    hash alike (itself if none): the candidates whose critic rows may repeat
-    another agent's. Hashing the states pairs the agents that share a state even
-    where an earlier agent of the chunk has one of its own."""
+    multi-agent episode chunk (same start, same length) with byte-identical
+    global-state rows (itself if none): the candidates whose critic rows may repeat
+    another agent's. Matching on the states pairs the agents that share a state even
+    where an earlier agent of the chunk has one of its own. The state bytes are part
+    of the dict key, so a match is exact (the dict compares keys whose hashes agree),
+    and :func:`critic_rows` need not compare the state again."""
     rows = state.detach().cpu().numpy()
     starts = np.cumsum([0] + list(n_units[:-1]))
-    first: Dict[Tuple[Any, int, int, int], int] = {}
+    first: Dict[Tuple[Any, int, int, bytes], int] = {}
     return np.array([
-        first.setdefault((e.multi_agent_episode_id, e.t_started, n,
-                          hash(rows[a:a + n].tobytes())), i)
+        first.setdefault((e.multi_agent_episode_id, e.t_started, n, rows[a:a + n].tobytes()), i)
         for i, (e, a, n) in enumerate(zip(episodes, starts, n_units))], dtype=np.int64)
 
 
@@ -80,7 +81,9 @@ def critic_rows(episodes: List[Any], episode_lens: List[int], seq_len: Optional[
     src = _unit_sources(_repeated_episodes(episodes, n_units, state), n_units)
     keep = src == np.arange(len(src))
     dup = np.flatnonzero(~keep)
-    keep[dup[~_equal_rows([state, *columns], dup, src[dup])]] = True
+    # The state matched exactly in _repeated_episodes; the other columns here (on
+    # Spread-8 the state's gather was most of this function's time).
+    keep[dup[~_equal_rows(columns, dup, src[dup])]] = True
     return torch.as_tensor(keep, device=state.device)
 
 

@@ -450,7 +450,9 @@ def test_throughput_benchmark_quick_mode(tmp_path):
     assert entry["training"]["mappg"]["aux_phases"] >= 1
     # (g): both phases timed through RLlib and as plain torch loops.
     assert "(g) limit" in proc.stdout
-    assert all(data["phase_limit"]["medians"][k] > 0 for k in (
+    (limit,) = data["phase_limit"]["runs"]  # --quick: Spread-3 only
+    assert limit["n_agents"] == 3
+    assert all(limit["medians"][k] > 0 for k in (
         "policy_rllib", "policy_plain", "aux_rllib", "aux_plain", "connector"))
     assert entry["training"]["mappo"]["aux_phases"] == 0
     assert entry["maddpg"]["steps_per_s"] > 0 and entry["maddpg"]["updates_per_s"] > 0
@@ -478,17 +480,27 @@ def test_throughput_ceiling_by_hand():
     finally:
         sys.path.remove(os.path.join(REPO, "benchmarks"))
     envs = {"spread3": {"sampling": {"raw": {"steps_per_s": 4000.0}}},
+            "spread8_numpy": {"sampling": {"raw": {"steps_per_s": 2000.0},
+                                           "raw_vec": {"steps_per_s": 8000.0}}},
+            "spread6_numpy": {"sampling": {"raw": {"steps_per_s": 3000.0}}},
             "walker": {"sampling": {"raw": {"steps_per_s": 5000.0}}}}
-    limit = {"train_batch": 3200, "aux_interval": 4,
-             "medians": {"policy_plain": 1.0, "aux_plain": 2.0}}
-    got = throughput.ceilings(envs, limit)
-    # Walker's iteration is not the one (g) timed: no ceiling for it.
-    assert set(got) == {"spread3"}
+    limit3 = {"n_agents": 3, "train_batch": 3200, "aux_interval": 4,
+              "medians": {"policy_plain": 1.0, "aux_plain": 2.0}}
+    # Spread-8's limit: the thread-sharded plain loop is the faster one, so it counts.
+    limit8 = {"n_agents": 8, "train_batch": 3200, "aux_interval": 4,
+              "medians": {"policy_plain": 3.0, "policy_plain_shards": 2.0, "aux_plain": 4.0}}
+    got = throughput.ceilings(envs, {3: limit3, 8: limit8})
+    # Walker's iteration is not one (g) timed, nor Spread-6's here: no ceiling for them.
+    assert set(got) == {"spread3", "spread8_numpy"}
     # 3200 steps at 4000/s = 0.8 s, then 1 s of policy phase; MAPPG adds 2 s per 4 iterations.
     assert got["spread3"]["mappo"] == pytest.approx(3200 / 1.8)
     assert got["spread3"]["mappg"] == pytest.approx(12800 / (3.2 + 4.0 + 2.0))
     assert got["spread3"]["mappg_over_raw"] == pytest.approx(12800 / 9.2 / 4000)
-
+    # Sampling at the vector env's 8000/s: 0.4 s, then 2 s.
+    assert got["spread8_numpy"]["mappo"] == pytest.approx(3200 / 2.4)
+    # A saved run from before (g) took N: one Spread-3 run at the top level.
+    old = {k: v for k, v in limit3.items() if k != "n_agents"}
+    assert throughput.limits_by_agents({"phase_limit": old}) == {3: old}
 
 
 @pytest.mark.parametrize("make_config", [
