@@ -165,13 +165,9 @@ class CentralisedCriticGAE(ConnectorV2):
             for key, e in zip(keys, episodes)
         ])
         # Agent episodes that repeat another's (a shared policy's agents of one
-        # env: same global states, same GRU state in) run once and are copied.
+        # env: the same global states, matched exactly, and the same GRU state in)
+        # run once and are copied.
         ref = _repeated_episodes(episodes, n_seqs, state)
-        src = _unit_sources(ref, n_seqs)
-        dup = np.flatnonzero(src != np.arange(len(src)))
-        episode_of = np.repeat(np.arange(len(n_seqs)), n_seqs)
-        differ = dup[~_equal_rows([state], dup, src[dup])]
-        ref[episode_of[differ]] = episode_of[differ]
         maybe = np.flatnonzero(ref != np.arange(len(ref)))
         h_differs = maybe[~_equal_rows([h], maybe, ref[maybe])]
         ref[h_differs] = h_differs
