@@ -138,7 +138,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
             made the Spread-3 policy phase 1.43x and the aux phase 1.63x faster
             on 2 cores; on a core that another process holds, a second thread
             makes updates slower, so shared-core layouts (fractional CPUs) get 1.
-        learner_thread_shards ("auto"): the policy phase's minibatches split into
+        learner_thread_shards ("auto"): the policy and aux phases' minibatches split into
             this many shards of sequences, whose forward and backward passes run on
             threads of their own (one torch thread each), their gradients summed
             for one optimizer step on the whole minibatch's losses (the same step
@@ -146,8 +146,8 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
             above (2 with the defaults); 1 runs each minibatch in one pass on
             torch's intra-op threads. Minibatches with fewer than 16 sequences per
             shard of a module, and runs with several learners, take one pass. On
-            2 cores the policy-phase step was 1.1-1.35x faster this way
-            (``torch/thread_shards.py``).
+            2 cores Spread-8's policy phase took 2.75 s this way against 3.12 s in
+            one pass (``torch/thread_shards.py``).
 
     Auxiliary phase (paper IV.C):
         use_aux_phase (True): False gives plain MAPPO from the same code.

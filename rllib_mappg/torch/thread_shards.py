@@ -5,10 +5,10 @@ Why not torch's intra-op threads alone: MAPPG's networks are narrow (64 units), 
 learner step is thousands of small element-wise kernels (LayerNorm, tanh, the GRU's
 gates over 10 steps) each parallelised and joined again across the threads. Two
 threads that each run half of the sequences with one intra-op thread keep both cores
-busy without those joins: on 2 cores, Spread-3's policy-phase step (3,200 env steps,
-10 epochs) took 0.56-0.71 s this way against 0.76-0.82 s with two intra-op threads
-(Spread-8: 1.44-1.55 s against 1.68-1.70 s), measured side by side on the same
-synthetic batch.
+busy without those joins. On 2 cores (benchmarks/phase_limit.py, docs/throughput.md):
+Spread-8's policy phase (3,200 env steps, 10 epochs) 3.12 -> 2.75 s and its aux phase
+4.48 -> 3.99 s; Spread-3's within noise. More than two shards was slower (Python
+overhead of each shard's pass).
 
 Each shard returns its gradients (``torch.autograd.grad``) and the caller sums them in
 shard order, so a run is reproducible for any shard count; the losses are written as
