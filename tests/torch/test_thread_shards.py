@@ -75,13 +75,14 @@ def test_sharded_policy_phase_step_equals_one_pass(share_policy):
         episodes = algo.env_runner.sample(num_timesteps=400)
         start = copy.deepcopy(learner.get_state())
         results = {}
-        for name, pool in [("sharded", learner._thread_shards), ("one_pass", None)]:
+        pool = learner._thread_shards
+        for name, pool in [("sharded", pool), ("sharded_again", pool), ("one_pass", None)]:
             restore(learner, start)
             learner._thread_shards = pool
             calls = []
             if pool is not None:
-                original = learner._sharded_update
-                learner._sharded_update = lambda b, s: (calls.append(1), original(b, s))[1]
+                original = type(learner)._sharded_update
+                learner._sharded_update = lambda b, s: (calls.append(1), original(learner, b, s))[1]
             metrics = algo.learner_group.update(episodes=copy.deepcopy(episodes), num_epochs=2)
             state = learner.get_state()["rl_module"]
             results[name] = ({mid: {k: np.array(v) for k, v in w.items()} for mid, w in state.items()},
@@ -91,6 +92,10 @@ def test_sharded_policy_phase_step_equals_one_pass(share_policy):
     finally:
         algo.stop()
     (sharded, m_sharded), (one_pass, m_one) = results["sharded"], results["one_pass"]
+    # Reproducible: the shards' gradients are summed in shard order, not as they finish.
+    for mid, weights in sharded.items():
+        for key, value in weights.items():
+            assert np.array_equal(value, results["sharded_again"][0][mid][key]), (mid, key)
     moved = False
     for mid, weights in one_pass.items():
         for key, value in weights.items():
