@@ -75,6 +75,14 @@ def critic_part(batch: Dict[str, Any]) -> Dict[str, Any]:
     return view
 
 
+def critic_loss_mask(batch: Dict[str, Any]) -> torch.Tensor:
+    """The loss mask of the rows :func:`critic_part` keeps, without gathering the
+    other columns (to count the critic's steps)."""
+    rows = batch.get(CRITIC_ROWS)
+    mask = batch[Columns.LOSS_MASK]
+    return mask if rows is None or bool(rows.all()) else mask[rows]
+
+
 def critic_error_sum(critic, batch: Dict[str, Any], *, use_huber: bool,
                      huber_delta: float) -> Tuple[torch.Tensor, torch.Tensor]:
     """The critic's aux-phase value loss on one module's minibatch: the sum of the
@@ -157,8 +165,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         # optimizer step, which assume DDP-wrapped modules when num_learners > 1
         # (there are none: see ExplicitSyncLearnerMixin; compute_gradients() averages).
         self._compute_off_policyness(batch)
-        shards = (self._thread_shards.split(batch)
-                  if self._thread_shards is not None and distributed.world_size() == 1 else None)
+        shards = self._shards_of(batch)
         if shards is not None:
             return self._sharded_update(batch, shards)
         fwd_out = self.module.forward_train(batch)
@@ -313,7 +320,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         and the critic's over all actors' critic rows (one V(s) loss for all)."""
         counts = {mid: mask_count(batch[mid][Columns.LOSS_MASK]) for mid in actor_ids}
         counts[CRITIC_MODULE_ID] = torch.stack([
-            critic_part(batch[mid])[Columns.LOSS_MASK].to(torch.float32).sum()
+            critic_loss_mask(batch[mid]).to(torch.float32).sum()
             for mid in actor_ids]).sum().clamp(min=1.0)
         return counts
 
@@ -442,7 +449,9 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             grads[mid], start = flat[start:start + len(ps)], start + len(ps)
         return grads, outs
 
-    def _aux_shards(self, minibatch: Dict[str, Dict[str, Any]]):
+    def _shards_of(self, minibatch: Dict[str, Dict[str, Any]]):
+        """``minibatch`` split for the thread shards, or None: run it in one pass
+        (shards off, several learners, or too few rows)."""
         if self._thread_shards is None or distributed.world_size() > 1 or not minibatch:
             return None
         return self._thread_shards.split(minibatch)
@@ -545,7 +554,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
                                           for mid, t in terms.items()},
                                 "losses": {mid: t[0] for mid, t in terms.items()}}
 
-                    shards = self._aux_shards(minibatch)
+                    shards = self._shards_of(minibatch)
                     if shards is None:
                         out = actor_terms(minibatch)
                         terms, losses, grads = out["terms"], out["losses"], None
@@ -567,7 +576,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             for j in range(num):
                 minibatch = {mid: _take(d, splits[mid][j])
                              for mid, d in data.items() if len(splits[mid][j])}
-                count = sum((critic_part(b)[Columns.LOSS_MASK].float().sum()
+                count = sum((critic_loss_mask(b).float().sum()
                              for b in minibatch.values()), torch.zeros(()))
 
                 def critic_terms(mb, count=count):
@@ -575,13 +584,13 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
                     err_sum = sum((critic_error_sum(critic, b, use_huber=cfg.use_huber,
                                                     huber_delta=cfg.huber_delta)[0]
                                    for b in mb.values()
-                                   if mb is minibatch or critic_part(b)[Columns.LOSS_MASK].shape[0]),
+                                   if mb is minibatch or critic_loss_mask(b).shape[0]),
                                   torch.zeros(()))
                     critic_loss = err_sum / count.clamp(min=1.0)
                     return {"loss": cfg.vf_loss_coeff * critic_loss,
                             "critic_loss": critic_loss.detach()}
 
-                shards = self._aux_shards(minibatch)
+                shards = self._shards_of(minibatch)
                 if shards is None:
                     out = critic_terms(minibatch)
                     critic_loss = out["critic_loss"]
