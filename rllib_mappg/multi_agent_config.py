@@ -300,7 +300,7 @@ def learner_torch_threads(config) -> Optional[int]:
 
 
 def learner_thread_shards(config) -> int:
-    """The thread shards per policy-phase minibatch ``learner_thread_shards`` asks
+    """The thread shards per policy- and aux-phase minibatch ``learner_thread_shards`` asks
     for: "auto" is :func:`learner_torch_threads` (1 when that is None); configs
     without the option (MADDPG) get 1."""
     shards = getattr(config, "learner_thread_shards", 1)
