@@ -126,6 +126,27 @@ def test_no_parameter_sharing_on_mamujoco_gives_one_actor_per_agent_and_one_crit
     assert result["env_runners"]["episode_len_mean"] <= 30
 
 
+def test_mlp_actor_trains_through_both_phases_and_acts_from_its_placeholder_state():
+    # gru_hidden 0 (HARL's MLP MAPPO): the policy and aux phases both update it.
+    config = tiny(env="mamujoco", aux_interval=1,
+                  env_config={"scenario": "Walker2d", "agent_conf": "2x3",
+                              "observation_rule": "happo", "max_episode_steps": 30})
+    config.rl_module(model_config={"gru_hidden": 0, "hidden": [16, 16], "input_size": 16})
+    algo = config.build_algo()
+    try:
+        before = params(algo, "shared_policy")
+        result = algo.train()
+        after = params(algo, "shared_policy")
+        runner_state = algo.env_runner.module["shared_policy"].get_initial_state()
+    finally:
+        algo.stop()
+    assert result["mappg"]["aux_phase_ran"] == 1.0
+    assert np.isfinite(result["learners"]["shared_policy"]["aux_value_loss"])
+    assert changed(before, after)
+    assert not any("_gru" in k for k in after)
+    assert runner_state["h"].shape == (1,)
+
+
 def test_checkpoint_round_trip_keeps_actor_outputs_and_value_norm(tmp_path):
     algo = tiny().build_algo()
     try:

@@ -56,7 +56,11 @@ class MAPPGActorTorchRLModule(TorchRLModule):
     ``model_config`` keys (defaults in ``rllib_mappg.torch.model_config``):
         input_size (64): width of the observation and the state input layers.
         hidden (``[64, 64]``): shared trunk MLP widths, ReLU (paper footnote 1).
-        gru_hidden (64): GRU hidden size.
+        gru_hidden (64): GRU hidden size; 0: no GRU, the heads read the trunk
+            (an MLP actor, as PKU-MARL/HARL's tuned MaMuJoCo MAPPO). The module
+            then carries a 1-wide zero placeholder state, so its batches keep the
+            recurrent layout that the learner, connectors and aux buffer are built
+            on (``max_seq_len`` chunks); per row it computes what a flat batch would.
         max_seq_len (10): BPTT chunk length in steps (MAPPO's data_chunk_length).
         feature_norm (True): LayerNorm on each raw input (MAPPO's
             use_feature_normalization): keeps unnormalised MuJoCo observations
@@ -94,19 +98,25 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         self._state_in, _ = dense_stack(state_dim, [cfg["input_size"]],
                                         input_norm=cfg["feature_norm"], **layer_opts)
         self._trunk, trunk_out = dense_stack(cfg["input_size"], cfg["hidden"], **layer_opts)
-        self._gru_hidden = cfg["gru_hidden"]
-        self._gru = init_gru(nn.GRU(trunk_out, self._gru_hidden, batch_first=True),
-                             cfg["orthogonal_init"])
-        # Normalises what the heads read, not the hidden state carried forward.
-        self._gru_out_norm = nn.LayerNorm(self._gru_hidden) if cfg["layer_norm"] else nn.Identity()
+        self._gru_hidden = int(cfg["gru_hidden"])
+        if self._gru_hidden:
+            self._gru = init_gru(nn.GRU(trunk_out, self._gru_hidden, batch_first=True),
+                                 cfg["orthogonal_init"])
+            # Normalises what the heads read, not the hidden state carried forward.
+            self._gru_out_norm = (nn.LayerNorm(self._gru_hidden) if cfg["layer_norm"]
+                                  else nn.Identity())
+            head_in = self._gru_hidden
+        else:
+            # The trunk's last layer already ends in its own LayerNorm if layer_norm.
+            self._gru, self._gru_out_norm, head_in = None, nn.Identity(), trunk_out
 
         if isinstance(self.action_space, gym.spaces.Discrete):
-            self._pi_head = nn.Linear(self._gru_hidden, int(self.action_space.n))
+            self._pi_head = nn.Linear(head_in, int(self.action_space.n))
             self._log_std = None
             self.action_dist_cls = TorchCategorical
         elif isinstance(self.action_space, gym.spaces.Box):
             act_dim = int(np.prod(self.action_space.shape))
-            self._pi_head = nn.Linear(self._gru_hidden, act_dim)
+            self._pi_head = nn.Linear(head_in, act_dim)
             self._log_std = nn.Parameter(torch.full((act_dim,), cfg["log_std_init"]))
             self.action_dist_cls = TorchDiagGaussian
         else:
@@ -117,12 +127,13 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         # MAPPO's orthogonal init with gain 0.01 does.
         nn.init.orthogonal_(self._pi_head.weight, gain=0.01)
         nn.init.zeros_(self._pi_head.bias)
-        self._aux_value_head = init_linear(nn.Linear(self._gru_hidden, 1), 1.0,
+        self._aux_value_head = init_linear(nn.Linear(head_in, 1), 1.0,
                                            cfg["orthogonal_init"])
 
     @override(TorchRLModule)
     def get_initial_state(self) -> Dict[str, np.ndarray]:
-        return {"h": np.zeros((self._gru_hidden,), dtype=np.float32)}
+        # An MLP actor's placeholder: one zero, passed through unchanged.
+        return {"h": np.zeros((self._gru_hidden or 1,), dtype=np.float32)}
 
     def _dist_inputs(self, features: torch.Tensor) -> torch.Tensor:
         out = self._pi_head(self._gru_out_norm(features))
@@ -135,9 +146,10 @@ class MAPPGActorTorchRLModule(TorchRLModule):
     ) -> Tuple[torch.Tensor, torch.Tensor]:
         """GRU outputs [B, T, H] of the observation branch and the final hidden state."""
         obs = batch[Columns.OBS]["obs"]
-        h0 = batch[Columns.STATE_IN]["h"].unsqueeze(0)
         x = self._trunk(self._obs_in(obs))
-        out, h_last = self._gru(x, h0)
+        if self._gru is None:
+            return x, batch[Columns.STATE_IN]["h"]
+        out, h_last = self._gru(x, batch[Columns.STATE_IN]["h"].unsqueeze(0))
         return out, h_last.squeeze(0)
 
     # TorchRLModule's forward_inference/forward_exploration call self.eval() on every
@@ -231,11 +243,17 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         Returns ``ACTION_DIST_INPUTS`` [B, T, d] and ``AUX_VALUES`` [B, T].
         """
         obs_out, _ = self._obs_sequence(batch)
+        x_state = self._trunk(self._state_in(batch[Columns.OBS]["state"]))
+        if self._gru is None:
+            # An MLP actor: V_aux reads the trunk's features of the state alone.
+            return {
+                Columns.ACTION_DIST_INPUTS: self._dist_inputs(obs_out),
+                AUX_VALUES: self._aux_value_head(x_state).squeeze(-1),
+            }
         h_prev = torch.cat(
             [batch[Columns.STATE_IN]["h"].unsqueeze(1), obs_out[:, :-1]], dim=1
         )
         B, T, H = h_prev.shape
-        x_state = self._trunk(self._state_in(batch[Columns.OBS]["state"]))
         # One GRU step for all B*T positions at once: far cheaper than a loop over t.
         aux_out, _ = self._gru(
             x_state.reshape(B * T, 1, -1), h_prev.reshape(1, B * T, H).contiguous()

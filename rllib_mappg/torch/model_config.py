@@ -66,10 +66,10 @@ def check_model_config(model_config: Mapping[str, Any]) -> None:
     for key in ("feature_norm", "layer_norm", "orthogonal_init"):
         if not isinstance(cfg[key], bool):
             raise ValueError(f"model_config[{key!r}] must be a bool, got {cfg[key]!r}.")
-    if isinstance(cfg["critic_gru_hidden"], bool) or not isinstance(
-            cfg["critic_gru_hidden"], int) or cfg["critic_gru_hidden"] < 0:
-        raise ValueError("model_config['critic_gru_hidden'] must be an int >= 0 (0: MLP "
-                         f"critic, > 0: GRU width), got {cfg['critic_gru_hidden']!r}.")
+    for key, role in (("gru_hidden", "actor"), ("critic_gru_hidden", "critic")):
+        if isinstance(cfg[key], bool) or not isinstance(cfg[key], int) or cfg[key] < 0:
+            raise ValueError(f"model_config[{key!r}] must be an int >= 0 (0: MLP {role}, "
+                             f"> 0: GRU width), got {cfg[key]!r}.")
     for key in ("hidden", "critic_hidden"):
         if not all(int(s) > 0 for s in cfg[key]):
             raise ValueError(f"model_config[{key!r}] must be a list of positive widths.")

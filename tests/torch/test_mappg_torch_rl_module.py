@@ -230,12 +230,52 @@ def test_recurrent_critic_values_depend_on_state_history():
         critic.values_from_state(state)
 
 
+@pytest.mark.parametrize("key", ["gru_hidden", "critic_gru_hidden"])
 @pytest.mark.parametrize("bad", [-1, 2.5, True, "64"])
-def test_critic_gru_hidden_is_validated(bad):
+def test_gru_widths_are_validated(key, bad):
     from rllib_mappg.torch.model_config import check_model_config
 
-    with pytest.raises(ValueError, match="critic_gru_hidden"):
-        check_model_config({"critic_gru_hidden": bad})
+    with pytest.raises(ValueError, match=rf"model_config\['{key}'\] must be an int >= 0"):
+        check_model_config({key: bad})
+
+
+def mlp_batch(seed=0):
+    b = batch(seed=seed)
+    b[Columns.STATE_IN] = {"h": torch.zeros(B, 1)}
+    return b
+
+
+@pytest.mark.parametrize("action_space,dist_dim", [(ACTION_SPACES[0], 5), (ACTION_SPACES[1], 6)],
+                         ids=["discrete", "box"])
+def test_mlp_actor_is_each_row_through_the_trunk_with_a_placeholder_state(action_space, dist_dim):
+    # gru_hidden 0: no recurrence, so every row's output is the trunk's on that row
+    # alone, whatever the rows before it; the 1-wide state passes through.
+    actor = make_actor(action_space, gru_hidden=0, hidden=[32, 16], layer_norm=True)
+    assert actor._gru is None and actor.get_initial_state()["h"].shape == (1,)
+    b = mlp_batch()
+    with torch.no_grad():
+        out = actor.forward_train(b)
+        aux = actor.compute_aux_outputs(b)
+        feats = actor._trunk(actor._obs_in(b[Columns.OBS]["obs"][:, -1]))
+        state_feats = actor._trunk(actor._state_in(b[Columns.OBS]["state"][:, 1]))
+    assert out[Columns.ACTION_DIST_INPUTS].shape == (B, T, dist_dim)
+    n_head = actor._pi_head.out_features
+    torch.testing.assert_close(out[Columns.ACTION_DIST_INPUTS][:, -1, :n_head], actor._pi_head(feats))
+    torch.testing.assert_close(out[Columns.STATE_OUT]["h"], b[Columns.STATE_IN]["h"])
+    torch.testing.assert_close(aux[AUX_VALUES][:, 1], actor._aux_value_head(state_feats).squeeze(-1))
+    torch.testing.assert_close(aux[Columns.ACTION_DIST_INPUTS], out[Columns.ACTION_DIST_INPUTS])
+
+
+def test_mlp_actor_ignores_global_state_when_acting():
+    actor = make_actor(ACTION_SPACES[1], gru_hidden=0)
+    b1, b2 = mlp_batch(), mlp_batch()
+    b2[Columns.OBS]["state"] = torch.randn(B, T, STATE_DIM) * 100.0
+    with torch.no_grad():
+        torch.testing.assert_close(actor.forward_inference(b1)[Columns.ACTION_DIST_INPUTS],
+                                   actor.forward_inference(b2)[Columns.ACTION_DIST_INPUTS])
+        actions, state = actor.compute_actions(b1[Columns.OBS]["obs"][:, 0].numpy(),
+                                               {"h": np.zeros((B, 1), np.float32)})
+    assert actions.shape == (B, 3) and state["h"].shape == (B, 1)
 
 
 def test_value_norm_matches_running_moments_and_round_trips():

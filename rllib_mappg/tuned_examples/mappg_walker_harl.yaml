@@ -1,0 +1,26 @@
+# MAPPG on Multi-Agent MuJoCo Walker2d 2x3 with PKU-MARL/HARL's tuned MAPPO settings
+# (tuned_configs/mamujoco/Walker2d-v2-2x3/mappo/config.json) wherever they are a config
+# choice here; mappo_walker_harl.yaml (this file with the aux phase off) is the
+# side-by-side run against HARL's own code (results/mamujoco/).
+# Over mappg_walker.yaml (which already has HARL's policy phase, learning rates, clip,
+# epochs, minibatches, ValueNorm, Huber loss, time-limit bootstrapping and the
+# observation rule): one actor shared by both agents (share_param true; the one-hot
+# agent id is in each observation), HARL's MLP 3x128 with ReLU, LayerNorm after every
+# layer and on the raw input (feature normalisation) for the actor and the critic, no
+# GRU in the actor (use_recurrent_policy false), and 20 envs x 200 steps per update.
+# Left as it is (not a config choice here): the Gaussian's std is exp(log_std) from
+# -1.0 (HARL: sigmoid(log_std) * 0.5 from 1.0; the same 0.37 at the start). As in
+# HARL, the critic and the actor have Adam optimisers of their own. The aux phase is mappg_walker.yaml's; with no GRU, V_aux reads the
+# trunk's features of the global state.
+mappg-walker2d-2x3-harl:
+  base: mappg_walker.yaml
+  config:
+    share_policy: true
+    model_config:
+      input_size: 128
+      hidden: [128, 128]
+      gru_hidden: 0
+      critic_hidden: [128, 128, 128]
+      layer_norm: true
+    num_env_runners: 2
+    num_envs_per_env_runner: 10
