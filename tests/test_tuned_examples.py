@@ -132,3 +132,12 @@ def test_from_tuned_example_gives_the_files_settings_in_python():
         MAPPGConfig.from_tuned_example("maddpg_spread.yaml")
     with pytest.raises(ValueError, match="holds search spaces"):
         MAPPGConfig.from_tuned_example("sweeps/mappg_spread_aux_sweep.yaml")
+
+
+def test_the_harl_walker_file_has_harls_two_shared_actor_minibatches_per_epoch():
+    # RLlib's minibatch_size counts rows of each module's batch: a shared actor's
+    # batch holds both agents' steps, so HARL's actor_num_mini_batch 2 is 2 x 4,000.
+    cfg = experiment("mappo_walker_harl.yaml")["config"]
+    assert cfg["share_policy"] is True and cfg["model_config"]["gru_hidden"] == 0
+    assert 2 * cfg["minibatch_size"] == 2 * cfg["train_batch_size_per_learner"]
+    assert cfg["num_env_runners"] * cfg["num_envs_per_env_runner"] == 20

@@ -22,5 +22,10 @@ mappg-walker2d-2x3-harl:
       gru_hidden: 0
       critic_hidden: [128, 128, 128]
       layer_norm: true
+    # Rows of the shared actor's batch (both agents': 8,000 per update): HARL's 2
+    # minibatches of a shared actor's concatenated data. (mappg_walker.yaml's 2,000 is
+    # per agent's module; kept with sharing, it would make 4 actor and critic steps
+    # per epoch.)
+    minibatch_size: 4000
     num_env_runners: 2
     num_envs_per_env_runner: 10
