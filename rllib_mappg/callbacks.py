@@ -14,15 +14,21 @@ class TeamReturnCallback(RLlibCallback):
     Every agent of the package's envs receives the same team reward, so RLlib's
     ``episode_return_mean`` (summed over agents) is ``n_agents`` times the team
     return. ``team_episode_return_mean`` is the number to compare with the MAPPO
-    and HARL papers (see docs/results.md, "Return conventions").
+    and HARL papers (see docs/results.md, "Return conventions"). It is a mean over
+    the last ``metrics_num_episodes_for_smoothing`` episodes (RLlib's option, default
+    100), like RLlib's own episode metrics: with 1,000-step MaMuJoCo episodes, 100
+    episodes span ~25 iterations of 4,000 env steps, so a study set beside per-update
+    returns (as the official MAPPO and HARL codes log them) sets it lower.
     """
 
     def on_episode_end(self, *, episode, prev_episode_chunks=None, metrics_logger=None,
-                       **kwargs) -> None:
+                       env_runner=None, **kwargs) -> None:
         if metrics_logger is None:
             return
         # An episode cut across sample() calls arrives as its last chunk plus the
         # earlier chunks.
         returns = episode.get_return() + sum(c.get_return() for c in prev_episode_chunks or [])
         n_agents = max(1, len(episode.agent_episodes))
-        metrics_logger.log_value(TEAM_RETURN_KEY, returns / n_agents, reduce="mean", window=100)
+        window = getattr(getattr(env_runner, "config", None),
+                         "metrics_num_episodes_for_smoothing", None) or 100
+        metrics_logger.log_value(TEAM_RETURN_KEY, returns / n_agents, reduce="mean", window=window)

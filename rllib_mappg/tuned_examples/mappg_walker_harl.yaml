@@ -27,5 +27,9 @@ mappg-walker2d-2x3-harl:
     # per agent's module; kept with sharing, it would make 4 actor and critic steps
     # per epoch.)
     minibatch_size: 4000
+    # HARL logs the mean return of the episodes each update finished (~4 here); the
+    # team return over the last 10 episodes stays as close to that as RLlib's
+    # smoothing allows (its default 100 episodes span ~25 updates).
+    metrics_num_episodes_for_smoothing: 10
     num_env_runners: 2
     num_envs_per_env_runner: 10
