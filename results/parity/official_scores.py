@@ -1,9 +1,13 @@
-"""Scores of the official MAPPO code's Spread-3 runs, in this package's convention.
+"""Scores of a peer's MAPPO runs (the official code's Spread-3, HARL's MaMuJoCo), in this
+package's convention.
 
 Reads the stdout logs of marlbenchmark/on-policy's ``train_mpe.py`` run with
 ``--log_interval 1`` (one "total num timesteps" line and one "average episode rewards"
 line per update; that figure is the mean team return of the update's 128 episodes,
-the package's ``env_runners/team_episode_return_mean``), writes them as one CSV (env
+the package's ``env_runners/team_episode_return_mean``), or of PKU-MARL/HARL's
+``examples/train.py`` with ``--log_interval 1`` (its "average episode reward" line: the
+mean return of the episodes the update finished; its "Evaluation average episode
+reward" lines go to ``--eval-csv``), writes them as one CSV (env
 steps, one column per seed) and prints, per seed and as mean over seeds, the
 9-update means around given env steps and the mean of the last 10 updates (the
 score ``rllib report`` gives this package's runs), then Welch's test against a study
@@ -31,7 +35,26 @@ from seed_scores import around, histories_of  # noqa: E402  (this folder's score
 from rllib_mappg.experiments.stats import last_k_mean  # noqa: E402
 
 STEPS = re.compile(r"total num timesteps (\d+)/")
-REWARD = re.compile(r"average episode rewards is (-?[\d.]+(?:e-?\d+)?)")
+# The official code's "average episode rewards is", HARL's "average episode reward is".
+REWARD = re.compile(r"average episode rewards? is (-?\d+(?:\.\d+)?(?:e-?\d+)?)")
+
+
+def _is_eval(line: str) -> bool:
+    # The official code's "eval average episode rewards", HARL's "Evaluation average ...".
+    return line.lower().startswith("eval")
+
+
+def read_eval(path: Path) -> Tuple[List[int], List[float]]:
+    """(env steps, evaluation return) per evaluation in a HARL log."""
+    steps, rets, last = [], [], 0
+    for line in path.read_text().splitlines():
+        m = STEPS.search(line)
+        if m:
+            last = int(m.group(1))
+        elif _is_eval(line) and REWARD.search(line):
+            steps.append(last)
+            rets.append(float(REWARD.search(line).group(1)))
+    return steps, rets
 
 
 def read_log(path: Path) -> Tuple[List[int], List[float]]:
@@ -43,7 +66,7 @@ def read_log(path: Path) -> Tuple[List[int], List[float]]:
             pending = int(m.group(1))
             continue
         m = REWARD.search(line)
-        if m and pending is not None and not line.startswith("eval"):
+        if m and pending is not None and not _is_eval(line):
             steps.append(pending)
             rets.append(float(m.group(1)))
             pending = None
@@ -58,6 +81,8 @@ def main(argv=None) -> int:
     parser.add_argument("logs", nargs="+", type=Path, help="train_mpe.py stdout logs, one per seed")
     parser.add_argument("--at", type=int, nargs="*", default=[100_000, 250_000, 500_000, 750_000])
     parser.add_argument("--csv", type=Path, help="write the per-update returns here")
+    parser.add_argument("--eval-csv", type=Path,
+                        help="write the logs' evaluation returns here (env_steps, run, return)")
     parser.add_argument("--against", help="<study root>:<algorithm>[:<task>] of this package "
                                           "(results/parity/seed_scores.py's form) for Welch's test")
     args = parser.parse_args(argv)
@@ -72,6 +97,13 @@ def main(argv=None) -> int:
             first = next(iter(runs.values()))[0]
             for i, s in enumerate(first):
                 w.writerow([s, *(r[1][i] if i < len(r[1]) else "" for r in runs.values())])
+    if args.eval_csv:
+        with args.eval_csv.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["env_steps", "run", "eval_return"])
+            for p in args.logs:
+                for s, r in zip(*read_eval(p)):
+                    w.writerow([s, p.stem, r])
     scores = {name: last_k_mean(r, 10) for name, (_, r) in runs.items()}
     print("| run | " + " | ".join(f"{p:,}" for p in args.at) + " | last 10 updates |")
     print("|---|" + "---:|" * (len(args.at) + 1))
