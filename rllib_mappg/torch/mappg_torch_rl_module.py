@@ -73,6 +73,12 @@ class MAPPGActorTorchRLModule(TorchRLModule):
             per activation, value heads 1), as the official code; False keeps
             PyTorch's defaults. The policy head is orthogonal with gain 0.01 always.
         log_std_init (-0.5): initial log standard deviation for Box actions.
+        std_sigmoid_max (None): None: the std is exp(parameter), RLlib's diagonal
+            Gaussian; a number s: the std is s * sigmoid(parameter), bounded by s,
+            as PKU-MARL/HARL's DiagGaussian (its std_y_coef 0.5, std_x_coef 1). The
+            parameter starts where the std is exp(log_std_init), which must be
+            below s. Under Adam the sigmoid form moves the std by (1 - std / s)
+            times the exp form's relative step: slower as the std nears s.
     """
 
     @override(TorchRLModule)
@@ -117,7 +123,14 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         elif isinstance(self.action_space, gym.spaces.Box):
             act_dim = int(np.prod(self.action_space.shape))
             self._pi_head = nn.Linear(head_in, act_dim)
-            self._log_std = nn.Parameter(torch.full((act_dim,), cfg["log_std_init"]))
+            self._std_max = cfg["std_sigmoid_max"]
+            if self._std_max is None:
+                init = float(cfg["log_std_init"])
+            else:
+                # The sigmoid's argument whose std is exp(log_std_init).
+                frac = float(np.exp(cfg["log_std_init"])) / float(self._std_max)
+                init = float(np.log(frac / (1.0 - frac)))
+            self._log_std = nn.Parameter(torch.full((act_dim,), init))
             self.action_dist_cls = TorchDiagGaussian
         else:
             raise ValueError(
@@ -139,7 +152,9 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         out = self._pi_head(self._gru_out_norm(features))
         if self._log_std is None:
             return out
-        return torch.cat([out, self._log_std.expand_as(out)], dim=-1)
+        log_std = self._log_std if self._std_max is None else (
+            float(np.log(self._std_max)) + nn.functional.logsigmoid(self._log_std))
+        return torch.cat([out, log_std.expand_as(out)], dim=-1)
 
     def _obs_sequence(
         self, batch: Dict[str, Any]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Dict, Mapping
 
 #: Actor (policy network) defaults. Paper footnote 1: MLP 2x64, ReLU, plus a GRU;
@@ -16,6 +17,7 @@ ACTOR_DEFAULTS: Dict[str, Any] = {
     "layer_norm": False,
     "orthogonal_init": False,
     "log_std_init": -0.5,
+    "std_sigmoid_max": None,
 }
 
 #: Centralised critic defaults: MLP on the global state, same widths as the actor.
@@ -70,6 +72,16 @@ def check_model_config(model_config: Mapping[str, Any]) -> None:
         if isinstance(cfg[key], bool) or not isinstance(cfg[key], int) or cfg[key] < 0:
             raise ValueError(f"model_config[{key!r}] must be an int >= 0 (0: MLP {role}, "
                              f"> 0: GRU width), got {cfg[key]!r}.")
+    smax = cfg["std_sigmoid_max"]
+    if smax is not None:
+        if isinstance(smax, bool) or not isinstance(smax, (int, float)) or not smax > 0:
+            raise ValueError("model_config['std_sigmoid_max'] must be None (std = exp(param)) "
+                             f"or a number > 0 (std = that * sigmoid(param)), got {smax!r}.")
+        if not math.exp(float(cfg["log_std_init"])) < float(smax):
+            raise ValueError(
+                f"model_config['log_std_init'] {cfg['log_std_init']!r} gives an initial std of "
+                f"{math.exp(float(cfg['log_std_init'])):.3g}, not below std_sigmoid_max {smax!r}: "
+                "lower log_std_init or raise std_sigmoid_max.")
     for key in ("hidden", "critic_hidden"):
         if not all(int(s) > 0 for s in cfg[key]):
             raise ValueError(f"model_config[{key!r}] must be a list of positive widths.")

@@ -8,9 +8,9 @@
 # agent id is in each observation), HARL's MLP 3x128 with ReLU, LayerNorm after every
 # layer and on the raw input (feature normalisation) for the actor and the critic, no
 # GRU in the actor (use_recurrent_policy false), and 20 envs x 200 steps per update.
-# Left as it is (not a config choice here): the Gaussian's std is exp(log_std) from
-# -1.0 (HARL: sigmoid(log_std) * 0.5 from 1.0; the same 0.37 at the start). As in
-# HARL, the critic and the actor have Adam optimisers of their own. The aux phase is mappg_walker.yaml's; with no GRU, V_aux reads the
+# The Gaussian's std is HARL's 0.5 * sigmoid(parameter) (std_sigmoid_max 0.5), started
+# at exp(-1.0) = 0.37 as HARL's sigmoid(1.0) * 0.5. As in HARL, the critic and the
+# actor have Adam optimisers of their own. The aux phase is mappg_walker.yaml's; with no GRU, V_aux reads the
 # trunk's features of the global state.
 mappg-walker2d-2x3-harl:
   base: mappg_walker.yaml
@@ -22,6 +22,7 @@ mappg-walker2d-2x3-harl:
       gru_hidden: 0
       critic_hidden: [128, 128, 128]
       layer_norm: true
+      std_sigmoid_max: 0.5
     # Rows of the shared actor's batch (both agents': 8,000 per update): HARL's 2
     # minibatches of a shared actor's concatenated data. (mappg_walker.yaml's 2,000 is
     # per agent's module; kept with sharing, it would make 4 actor and critic steps

@@ -294,3 +294,31 @@ def test_value_norm_matches_running_moments_and_round_trips():
     assert "value_norm.running_mean" in CentralisedCriticTorchRLModule(
         observation_space=obs_space()["state"], action_space=gym.spaces.Discrete(2),
         model_config={}, learner_only=True).state_dict()
+
+
+def test_sigmoid_std_starts_at_log_std_init_and_stays_below_its_bound():
+    # HARL's DiagGaussian: std = 0.5 * sigmoid(x), here started at exp(-1.0) as the exp form.
+    actor = make_actor(ACTION_SPACES[1], std_sigmoid_max=0.5, log_std_init=-1.0)
+    with torch.no_grad():
+        log_std = actor.forward_inference(batch())[Columns.ACTION_DIST_INPUTS][..., 3:]
+        torch.testing.assert_close(log_std, torch.full_like(log_std, -1.0))
+        actor._log_std.fill_(2.0)
+        log_std = actor.forward_inference(batch())[Columns.ACTION_DIST_INPUTS][..., 3:]
+    want = float(np.log(0.5 / (1.0 + np.exp(-2.0))))
+    torch.testing.assert_close(log_std, torch.full_like(log_std, want))
+    with torch.no_grad():
+        actor._log_std.fill_(50.0)
+        log_std = actor.forward_inference(batch())[Columns.ACTION_DIST_INPUTS][..., 3:]
+    assert torch.all(log_std <= float(np.log(0.5)))
+
+
+@pytest.mark.parametrize("model_config,match", [
+    ({"std_sigmoid_max": 0.0}, "std_sigmoid_max'\\] must be None"),
+    ({"std_sigmoid_max": "0.5"}, "std_sigmoid_max'\\] must be None"),
+    ({"std_sigmoid_max": 0.3, "log_std_init": -1.0}, "initial std of 0.368, not below std_sigmoid_max"),
+])
+def test_std_sigmoid_max_is_validated(model_config, match):
+    from rllib_mappg.torch.model_config import check_model_config
+
+    with pytest.raises(ValueError, match=match):
+        check_model_config(model_config)
