@@ -153,6 +153,25 @@ def _experiment_file(tmp_path: Path) -> Path:
     return exp
 
 
+def _without_tune_sync_race(log: str) -> str:
+    """``log`` less Ray Tune 2.61's own race at a stop signal, where its syncer copies
+    the driver's artifacts while Tune renames a temp state file there: Tune logs the
+    copy's traceback at ERROR and then writes the experiment state anyway (the line
+    after it says so). Only that block goes, and only if the state was written."""
+    lines, out, i = log.splitlines(), [], 0
+    while i < len(lines):
+        if "Saving experiment state to storage at" in lines[i] and "failed with exception" in lines[i]:
+            end = next((j for j in range(i + 1, len(lines))
+                        if "Wrote the latest version of all result files and experiment state"
+                        in lines[j]), None)
+            if end is not None and "_pyarrow_fs_copy_files" in "\n".join(lines[i:end]):
+                i = end
+                continue
+        out.append(lines[i])
+        i += 1
+    return "\n".join(out)
+
+
 def _wait(proc: subprocess.Popen, timeout: float) -> int:
     try:
         return proc.wait(timeout=timeout)
@@ -304,7 +323,7 @@ def test_sigterm_stops_like_ctrl_c_and_the_run_resumes(tmp_path):
             time.sleep(0.05)
         proc.send_signal(signal.SIGTERM)
         assert _wait(proc, 120) == 143
-        log = (tmp_path / "first.log").read_text()
+        log = _without_tune_sync_race((tmp_path / "first.log").read_text())
         assert "plus --resume" in log and "Traceback" not in log and "logging.cc" not in log, log[-3000:]
         resumed = _start(_command(exp, storage) + ["--resume"], tmp_path / "resumed.log")
         procs.append(resumed)
