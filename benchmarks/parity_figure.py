@@ -1,4 +1,5 @@
-"""Spread-3 learning curves of this package's MAPPO and MAPPG beside the official MAPPO.
+"""Learning curves of this package's algorithms beside a peer's MAPPO (default: Spread-3
+beside the official MAPPO code).
 
 Reads the training team return (``env_runners/team_episode_return_mean``, the
 convention of the official code's logged "average episode rewards") of every trial
@@ -14,7 +15,10 @@ results root (a later study of one algorithm beside the first root's others).
 ``--official-csv results/parity/official_log1/spread3_team_return_by_update.csv`` (written
 by ``results/parity/official_scores.py``) draws the official code's every-update curve
 (mean over its seeds, band: min to max) and tables its 9-update means instead of the
-single logged updates below.
+single logged updates below. ``--task walker2d_2x3 --peer-label "HARL MAPPO"
+--official-csv results/mamujoco/harl_here/walker2d_team_return_by_update.csv`` does the
+same for another task and peer (the CSV is then required: the points above are
+Spread-3's).
 """
 
 from __future__ import annotations
@@ -56,15 +60,19 @@ def window_mean(steps, curve, point: int, k: int = 4) -> float:
     return float(np.mean(curve[max(0, i - k): i + k + 1]))
 
 
-def spread3_cells(root: Path, study: str):
-    """algorithm -> seed -> (env steps, training team returns) of Spread-3 under ``root``."""
-    return collect(root, metric="train", finished_only=True)[study]["spread_3"]
+def task_cells(root: Path, study: str, task: str = "spread_3"):
+    """algorithm -> seed -> (env steps, training team returns) of ``task`` under ``root``."""
+    return collect(root, metric="train", finished_only=True)[study][task]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("results", type=Path)
     parser.add_argument("--study", default="parity_mpe")
+    parser.add_argument("--task", default="spread_3")
+    parser.add_argument("--peer-label", default="official MAPPO")
+    parser.add_argument("--at", type=int, nargs="*", default=None,
+                        help="env steps of the table's rows (default: the official Spread-3 points)")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--previous", type=Path, default=None,
                         help="Another results root whose MAPPO curve is drawn dashed "
@@ -75,12 +83,15 @@ def main() -> None:
     parser.add_argument("--official-csv", type=Path, default=None,
                         help="The official code's per-update returns (official_scores.py --csv)")
     args = parser.parse_args()
-    cells = spread3_cells(args.results, args.study)
+    if args.task != "spread_3" and args.official_csv is None:
+        parser.error(f"--task {args.task} needs --official-csv (the built-in points are Spread-3's)")
+    points = args.at or list(OFFICIAL)
+    cells = task_cells(args.results, args.study, args.task)
     for spec in args.take:
         algo, _, root = spec.partition("=")
         if not root:
             parser.error(f"--take wants ALGO=ROOT, got {spec!r}")
-        cells[algo] = spread3_cells(Path(root), args.study)[algo]
+        cells[algo] = task_cells(Path(root), args.study, args.task)[algo]
 
     import matplotlib
 
@@ -88,17 +99,17 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    peer = args.peer_label
     official = {p: float(np.mean(v)) for p, v in OFFICIAL.items()}
-    official_label = "official MAPPO (2 seeds)"
+    official_label = f"{peer} (2 seeds)"
     if args.official_csv is not None:
         o_steps, o_curves = official_curves(args.official_csv)
         o_mean = o_curves.mean(axis=0)
         ax.plot(o_steps, o_mean, color="black", lw=1,
-                label=f"official MAPPO, every update (n={o_curves.shape[0]})")
+                label=f"{peer}, every update (n={o_curves.shape[0]})")
         ax.fill_between(o_steps, o_curves.min(axis=0), o_curves.max(axis=0), color="black", alpha=0.1)
-        for point in OFFICIAL:
-            official[point] = window_mean(o_steps, o_mean, point)
-        official_label = f"official MAPPO ({o_curves.shape[0]} seeds, 9 updates)"
+        official = {point: window_mean(o_steps, o_mean, point) for point in points}
+        official_label = f"{peer} ({o_curves.shape[0]} seeds, 9 updates)"
     print(f"| env steps | {official_label} | "
           + " | ".join(f"{a} ({len(c)} seeds)" for a, c in cells.items()) + " |")
     print("|---:|---:|" + "---:|" * len(cells))
@@ -108,26 +119,28 @@ def main() -> None:
         mean = curves.mean(axis=0)
         ax.plot(steps, mean, label=f"{algo}, this package (n={curves.shape[0]})")
         ax.fill_between(steps, curves.min(axis=0), curves.max(axis=0), alpha=0.2)
-        for point in OFFICIAL:
+        for point in points:
             table.setdefault(point, {})[algo] = window_mean(steps, mean, point)
     if args.previous is not None:
-        prev = spread3_cells(args.previous, args.study)["MAPPO"]
+        prev = task_cells(args.previous, args.study, args.task)["MAPPO"]
         steps, curves = align([h for _, h in sorted(prev.items())])
         ax.plot(steps, curves.mean(axis=0), "--", color="grey",
                 label=f"{args.previous_label} (n={curves.shape[0]})")
-    xs = list(OFFICIAL)
+    xs = points
     if args.official_csv is None:
-        ax.plot(xs, [official[p] for p in xs], "ko", label="official MAPPO (mean of 2 seeds)")
-    for point in xs[1:]:  # the first official point is a single update: plotted only
+        ax.plot(xs, [official[p] for p in xs], "ko", label=f"{peer} (mean of 2 seeds)")
+    # The first built-in point is a single update: plotted only.
+    for point in (xs[1:] if args.at is None else xs):
         row = " | ".join(f"{table[point].get(a, float('nan')):.1f}" for a in cells)
         print(f"| {point:,} | {official[point]:.1f} | {row} |")
     ax.set_xlabel("env steps")
     ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
-    ax.set_ylabel("training team return (Spread-3)")
+    ax.set_ylabel(f"training team return ({args.task})")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    out = args.out or args.results / "spread3_vs_official.png"
+    out = args.out or args.results / ("spread3_vs_official.png" if args.task == "spread_3"
+                                      else f"{args.task}_vs_peer.png")
     fig.savefig(out, dpi=110)
     print(f"Figure: {out}")
 
