@@ -15,7 +15,7 @@ from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
 
 from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN  # noqa: F401  (re-exported)
-from rllib_mappg.torch.layers import dense_stack, init_gru, init_linear
+from rllib_mappg.torch.layers import dense_stack, init_linear, optional_gru
 from rllib_mappg.torch.model_config import critic_model_config
 
 
@@ -107,12 +107,9 @@ class CentralisedCriticTorchRLModule(TorchRLModule, ValueFunctionAPI):
             activation=cfg["activation"], layer_norm=cfg["layer_norm"],
             orthogonal=cfg["orthogonal_init"])
         self.gru_hidden = int(cfg["critic_gru_hidden"])
-        if self.gru_hidden:
-            self._gru = init_gru(nn.GRU(out_size, self.gru_hidden, batch_first=True),
-                                 cfg["orthogonal_init"])
-            self._gru_out_norm = (nn.LayerNorm(self.gru_hidden) if cfg["layer_norm"]
-                                  else nn.Identity())
-            out_size = self.gru_hidden
+        self._gru, self._gru_out_norm, out_size = optional_gru(
+            out_size, self.gru_hidden, orthogonal=cfg["orthogonal_init"],
+            layer_norm=cfg["layer_norm"])
         self._v_head = init_linear(nn.Linear(out_size, 1), 1.0, cfg["orthogonal_init"])
         self.value_norm = ValueNorm(beta=cfg["value_norm_beta"])
 

@@ -10,7 +10,7 @@ one at a time.
 
 from __future__ import annotations
 
-from typing import Tuple
+from typing import Optional, Tuple
 
 from torch import nn
 
@@ -51,3 +51,14 @@ def dense_stack(in_size: int, sizes: list[int], *, activation: str, layer_norm: 
             layers.append(nn.LayerNorm(size))
         in_size = size
     return nn.Sequential(*layers), in_size
+
+
+def optional_gru(in_size: int, hidden: int, *, orthogonal: bool,
+                 layer_norm: bool) -> Tuple[Optional[nn.GRU], nn.Module, int]:
+    """(GRU, the norm on its output, the width the heads read): a ``hidden``-wide GRU
+    with LayerNorm on its output if ``layer_norm`` (it normalises what the heads read,
+    not the hidden state carried forward); ``hidden`` 0: no GRU, Identity, ``in_size``."""
+    if not hidden:
+        return None, nn.Identity(), in_size
+    gru = init_gru(nn.GRU(in_size, hidden, batch_first=True), orthogonal)
+    return gru, nn.LayerNorm(hidden) if layer_norm else nn.Identity(), hidden

@@ -18,7 +18,7 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
 
-from rllib_mappg.torch.layers import dense_stack, init_gru, init_linear
+from rllib_mappg.torch.layers import dense_stack, init_linear, optional_gru
 from rllib_mappg.torch.model_config import actor_model_config
 
 # Columns the aux phase adds to its own forward pass output.
@@ -105,16 +105,10 @@ class MAPPGActorTorchRLModule(TorchRLModule):
                                         input_norm=cfg["feature_norm"], **layer_opts)
         self._trunk, trunk_out = dense_stack(cfg["input_size"], cfg["hidden"], **layer_opts)
         self._gru_hidden = int(cfg["gru_hidden"])
-        if self._gru_hidden:
-            self._gru = init_gru(nn.GRU(trunk_out, self._gru_hidden, batch_first=True),
-                                 cfg["orthogonal_init"])
-            # Normalises what the heads read, not the hidden state carried forward.
-            self._gru_out_norm = (nn.LayerNorm(self._gru_hidden) if cfg["layer_norm"]
-                                  else nn.Identity())
-            head_in = self._gru_hidden
-        else:
-            # The trunk's last layer already ends in its own LayerNorm if layer_norm.
-            self._gru, self._gru_out_norm, head_in = None, nn.Identity(), trunk_out
+        # Without a GRU the heads read the trunk, whose last layer has its own LayerNorm.
+        self._gru, self._gru_out_norm, head_in = optional_gru(
+            trunk_out, self._gru_hidden, orthogonal=cfg["orthogonal_init"],
+            layer_norm=cfg["layer_norm"])
 
         if isinstance(self.action_space, gym.spaces.Discrete):
             self._pi_head = nn.Linear(head_in, int(self.action_space.n))
