@@ -139,5 +139,6 @@ def test_the_harl_walker_file_has_harls_two_shared_actor_minibatches_per_epoch()
     # batch holds both agents' steps, so HARL's actor_num_mini_batch 2 is 2 x 4,000.
     cfg = experiment("mappo_walker_harl.yaml")["config"]
     assert cfg["share_policy"] is True and cfg["model_config"]["gru_hidden"] == 0
-    assert 2 * cfg["minibatch_size"] == 2 * cfg["train_batch_size_per_learner"]
+    n_agents, harl_minibatches = 2, 2
+    assert cfg["minibatch_size"] * harl_minibatches == cfg["train_batch_size_per_learner"] * n_agents
     assert cfg["num_env_runners"] * cfg["num_envs_per_env_runner"] == 20

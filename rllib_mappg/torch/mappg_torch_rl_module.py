@@ -117,12 +117,14 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         elif isinstance(self.action_space, gym.spaces.Box):
             act_dim = int(np.prod(self.action_space.shape))
             self._pi_head = nn.Linear(head_in, act_dim)
-            self._std_max = cfg["std_sigmoid_max"]
-            if self._std_max is None:
+            std_max = cfg["std_sigmoid_max"]
+            # log(s), added to logsigmoid(param) on every forward pass; None: exp form.
+            self._log_std_max = None if std_max is None else float(np.log(std_max))
+            if std_max is None:
                 init = float(cfg["log_std_init"])
             else:
                 # The sigmoid's argument whose std is exp(log_std_init).
-                frac = float(np.exp(cfg["log_std_init"])) / float(self._std_max)
+                frac = float(np.exp(cfg["log_std_init"])) / float(std_max)
                 init = float(np.log(frac / (1.0 - frac)))
             self._log_std = nn.Parameter(torch.full((act_dim,), init))
             self.action_dist_cls = TorchDiagGaussian
@@ -146,8 +148,8 @@ class MAPPGActorTorchRLModule(TorchRLModule):
         out = self._pi_head(self._gru_out_norm(features))
         if self._log_std is None:
             return out
-        log_std = self._log_std if self._std_max is None else (
-            float(np.log(self._std_max)) + nn.functional.logsigmoid(self._log_std))
+        log_std = self._log_std if self._log_std_max is None else (
+            self._log_std_max + nn.functional.logsigmoid(self._log_std))
         return torch.cat([out, log_std.expand_as(out)], dim=-1)
 
     def _obs_sequence(
