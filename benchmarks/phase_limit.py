@@ -58,7 +58,7 @@ def build(quick: bool, threads: int = 1, n_agents: int = 3, shards="auto"):
 def plain_policy_phase(learner, batch: Dict[str, Any], num_epochs: int, optims) -> float:
     import torch
 
-    from rllib_mappg.mappg import CRITIC_MODULE_ID
+    from rllib_mappg.names import CRITIC_MODULE_ID
 
     cfg = learner.config
     actor_ids = [mid for mid in batch if mid != CRITIC_MODULE_ID]
@@ -83,7 +83,7 @@ def plain_sharded_policy_phase(learner, batch: Dict[str, Any], num_epochs: int, 
     thread shards of ``pool`` (rllib_mappg/torch/thread_shards.py), gradients summed."""
     import torch
 
-    from rllib_mappg.mappg import CRITIC_MODULE_ID
+    from rllib_mappg.names import CRITIC_MODULE_ID
 
     cfg = learner.config
     actor_ids = [mid for mid in batch if mid != CRITIC_MODULE_ID]
@@ -116,7 +116,7 @@ def plain_aux_phase(learner, buffer, optims, kl_coeff: float) -> float:
 
     from ray.rllib.core.columns import Columns
 
-    from rllib_mappg.mappg import CRITIC_MODULE_ID
+    from rllib_mappg.names import CRITIC_MODULE_ID
     from rllib_mappg.torch.mappg_torch_learner import aux_policy_loss, critic_error_sum
 
     cfg = learner.config

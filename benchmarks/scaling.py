@@ -63,7 +63,7 @@ def measure(name: str, num_learners: int, num_nodes: int, cycles: int, quick: bo
     import ray
     from ray.cluster_utils import Cluster
 
-    from rllib_mappg.mappg import CRITIC_MODULE_ID
+    from rllib_mappg.names import CRITIC_MODULE_ID
 
     cluster = Cluster(initialize_head=True, head_node_args={
         "num_cpus": 2, "resources": {"runner_slot": 2 if num_nodes == 1 else 1}})

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
-#: Key under ``result["env_runners"]`` of the mean team return per episode.
-TEAM_RETURN_KEY = "team_episode_return_mean"
+from rllib_mappg.names import TEAM_RETURN_KEY  # noqa: F401 (re-exported)
 
 
 class TeamReturnCallback(RLlibCallback):

@@ -216,7 +216,7 @@ def progress_text(result: Dict[str, Any], stop: Optional[Dict[str, Any]]) -> str
 def iteration_line(result: Dict[str, Any], stop: Optional[Dict[str, Any]] = None) -> str:
     """One human-readable line per training iteration (with the share of ``stop``
     reached, the time elapsed and an ETA when the stop criteria are given)."""
-    from rllib_mappg.callbacks import TEAM_RETURN_KEY
+    from rllib_mappg.names import TEAM_RETURN_KEY
 
     env = result.get("env_runners", {})
     mappg = result.get("mappg", {})

@@ -199,7 +199,7 @@ def load_checkpoint_config(path: Any, *, trust_unverified: bool = False):
 
 
 def _module_ids(p: Path) -> list[str]:
-    from rllib_mappg.mappg import CRITIC_MODULE_ID
+    from rllib_mappg.names import CRITIC_MODULE_ID
 
     root = p / _MODULES_SUBDIR
     if not root.is_dir():

@@ -38,7 +38,8 @@ from rllib_mappg.algorithm_common import (
 )
 from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
 from rllib_mappg.memory_estimate import space_bytes
-from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID, MultiAgentEnvConfigMixin
+from rllib_mappg.multi_agent_config import MultiAgentEnvConfigMixin
+from rllib_mappg.names import CRITIC_MODULE_ID, MADDPG_RESULTS, REPLAY_BUFFER_STATE  # noqa: F401 (re-exported)
 from rllib_mappg.replay_buffers import (
     JointTransitionBuffer,
     action_dim,
@@ -46,10 +47,6 @@ from rllib_mappg.replay_buffers import (
 )
 from rllib_mappg.torch.maddpg_torch_rl_module import MADDPG_MODEL_DEFAULTS, maddpg_model_config
 
-#: Top-level key of MADDPG's own per-iteration figures in the result dict.
-MADDPG_RESULTS = "maddpg"
-#: Algorithm-state key of the replay buffer (with ``store_buffer_in_checkpoints``).
-REPLAY_BUFFER_STATE = "maddpg_replay_buffer"
 
 
 #: Allowed values of MADDPG's own options (RLlib's: ``config_ranges.COMMON_RANGES``).

@@ -37,13 +37,19 @@ from rllib_mappg.algorithm_common import (
 )
 from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
 from rllib_mappg.memory_estimate import space_bytes
-from rllib_mappg.multi_agent_config import (  # noqa: F401 (re-exported)
-    CRITIC_MODULE_ID,
-    SHARED_POLICY_ID,
+from rllib_mappg.multi_agent_config import (
     MultiAgentEnvConfigMixin,
     make_env_instance,
     map_agent_to_own_module,
     map_to_shared_policy,
+)
+# Re-exported: these names were defined here before rllib_mappg.names held them.
+from rllib_mappg.names import (  # noqa: F401
+    CRITIC_MODULE_ID,
+    CRITIC_ROWS,
+    CRITIC_STATE_IN,
+    MAPPG_RESULTS,
+    SHARED_POLICY_ID,
 )
 from rllib_mappg.schedules import MD_ANNEAL_MODES, md_step_size
 from rllib_mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS, check_model_config
@@ -52,17 +58,6 @@ logger = logging.getLogger(__name__)
 
 AUX_KL_MODES = ("mirror_descent", "ppg")
 AUX_OPTIMIZER_MODES = ("separate", "shared")
-#: Train-batch column of a recurrent critic's GRU state at each sequence start
-#: ([B, critic_gru_hidden]), written by ``CentralisedCriticGAE``.
-CRITIC_STATE_IN = "critic_state_in"
-#: Train-batch column ([B] bool, B sequences or rows) of the rows the critic trains
-#: on: False where the row repeats another agent's row of the same env steps
-#: (same global state, targets, predictions and mask: with a shared policy
-#: every agent carries a copy of the one V(s) regression). Written by
-#: ``CentralisedCriticGAE``; a batch without it trains the critic on every row.
-CRITIC_ROWS = "critic_rows"
-#: Top-level key of MAPPG's own per-iteration figures in the result dict.
-MAPPG_RESULTS = "mappg"
 
 #: Allowed values of MAPPG's own options (RLlib's: ``config_ranges.COMMON_RANGES``).
 MAPPG_RANGES = {

@@ -18,7 +18,7 @@ from rllib_mappg.connectors.add_states import use_array_add_states
 from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
 from rllib_mappg.connectors.zero_pad import use_array_zero_pad
-from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
+from rllib_mappg.names import AUX_BUFFER_COMPONENT, CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
 from rllib_mappg.torch import distributed
 
 #: Columns of each policy-phase train batch kept for the aux phase.
@@ -33,9 +33,6 @@ AUX_COLUMNS = (
     CRITIC_ROWS,
 )
 
-
-#: Learner state key of the buffered aux-phase data.
-AUX_BUFFER_COMPONENT = "mappg_aux_buffer"
 
 
 def _to_numpy(x):

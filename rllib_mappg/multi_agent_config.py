@@ -22,12 +22,7 @@ from rllib_mappg.memory_estimate import (
     estimate_trial_bytes,
     space_bytes,
 )
-
-#: ModuleID of the one actor that all agents use with ``share_policy=True``.
-SHARED_POLICY_ID = "shared_policy"
-#: ModuleID of an algorithm's centralised critic inside the learner's MultiRLModule
-#: (learner only: env runners never hold it).
-CRITIC_MODULE_ID = "shared_critic"
+from rllib_mappg.names import CRITIC_MODULE_ID, SHARED_POLICY_ID  # noqa: F401 (re-exported)
 
 
 def map_to_shared_policy(agent_id, episode=None, **kwargs) -> str:

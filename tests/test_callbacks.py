@@ -6,7 +6,8 @@ import pytest
 
 from ray.rllib.utils.metrics.metrics_logger import MetricsLogger
 
-from rllib_mappg.callbacks import TEAM_RETURN_KEY, TeamReturnCallback
+from rllib_mappg.callbacks import TeamReturnCallback
+from rllib_mappg.names import TEAM_RETURN_KEY
 
 
 def episode(ret, n_agents=2):

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from rllib_mappg import MAPPGConfig
-from rllib_mappg.callbacks import TEAM_RETURN_KEY
+from rllib_mappg.names import CRITIC_MODULE_ID, TEAM_RETURN_KEY
 from rllib_mappg.cli import CLIError
 from rllib_mappg.evaluation import (
     _Actor,
@@ -24,7 +24,6 @@ from rllib_mappg.evaluation import (
     load_actor_modules,
     load_checkpoint_config,
 )
-from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
 from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
 from tests.test_mappg import params, tiny
 

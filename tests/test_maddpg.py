@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 
 from rllib_mappg import MADDPG, MADDPGConfig
-from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID
+from rllib_mappg.names import CRITIC_MODULE_ID
 
 TINY_MODEL = {"actor_hidden": [16], "critic_hidden": [16]}
 

@@ -13,8 +13,7 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 from ray.tune.registry import register_env
 
 from rllib_mappg import MAPPG, MAPPGConfig, MAPPOConfig
-from rllib_mappg.callbacks import TEAM_RETURN_KEY
-from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+from rllib_mappg.names import CRITIC_MODULE_ID, TEAM_RETURN_KEY
 
 
 def tiny(config_cls=MAPPGConfig, env="mpe", env_config=None, **training):

@@ -9,7 +9,7 @@ import pytest
 
 from rllib_mappg.cli import _algo_classes, load_experiments, validate_experiment
 from rllib_mappg.experiments.spec import TASKS, tuned_file
-from rllib_mappg.multi_agent_config import SHARED_POLICY_ID
+from rllib_mappg.names import SHARED_POLICY_ID
 
 ROOT = Path(__file__).resolve().parents[1]
 TUNED = ROOT / "tuned_examples"

@@ -18,7 +18,7 @@ from ray.rllib.utils.typing import EpisodeType
 
 from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
 from rllib_mappg.connectors.zero_pad import pad_episodes, unpad_episodes
-from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
+from rllib_mappg.names import CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
 from rllib_mappg.torch import distributed
 
 

@@ -119,7 +119,7 @@ def make_vector_env(env: Any, env_config: Mapping[str, Any] | None, num_envs: in
     if env == "mpe":
         from ray.tune.registry import ENV_CREATOR, _global_registry
 
-        from rllib_mappg.envs import _create_mpe
+        from rllib_mappg.envs.registry import _create_mpe
 
         # A user's own registration under "mpe" (e.g. a wrapper around MPEEnv) wins,
         # as it does in RLlib's make_env.

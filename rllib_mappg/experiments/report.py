@@ -29,7 +29,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from rllib_mappg.callbacks import TEAM_RETURN_KEY
+from rllib_mappg.names import TEAM_RETURN_KEY
 from rllib_mappg.experiments.spec import ALGOS, TASKS
 from rllib_mappg.experiments.stats import (
     LAST_K,

@@ -14,7 +14,7 @@ from ray.rllib.core.rl_module.apis.value_function_api import ValueFunctionAPI
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
 
-from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_STATE_IN  # noqa: F401  (re-exported)
+from rllib_mappg.names import CRITIC_MODULE_ID, CRITIC_STATE_IN  # noqa: F401  (re-exported)
 from rllib_mappg.torch.layers import dense_stack, init_linear, optional_gru
 from rllib_mappg.torch.model_config import critic_model_config
 

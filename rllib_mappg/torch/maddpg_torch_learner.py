@@ -12,7 +12,8 @@ import torch.nn.functional as F
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
 from ray.rllib.utils.annotations import override
 
-from rllib_mappg.multi_agent_config import CRITIC_MODULE_ID, learner_torch_threads
+from rllib_mappg.multi_agent_config import learner_torch_threads
+from rllib_mappg.names import CRITIC_MODULE_ID
 from rllib_mappg.torch import distributed
 
 

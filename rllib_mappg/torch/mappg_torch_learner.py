@@ -18,12 +18,11 @@ from ray.rllib.utils.metrics import ALL_MODULES
 from ray.rllib.utils.torch_utils import clip_gradients
 from ray.rllib.utils.typing import ModuleID
 
-from rllib_mappg.mappg import CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
 from rllib_mappg.mappg_learner import MAPPGLearner
 from rllib_mappg.multi_agent_config import learner_thread_shards, learner_torch_threads
+from rllib_mappg.names import AUX_VALUES, CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
 from rllib_mappg.torch import distributed
 from rllib_mappg.torch.centralised_critic_torch_rl_module import ValueNorm
-from rllib_mappg.torch.mappg_torch_rl_module import AUX_VALUES
 from rllib_mappg.torch.thread_shards import ThreadShards
 
 

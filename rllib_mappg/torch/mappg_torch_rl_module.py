@@ -19,10 +19,9 @@ from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
 
 from rllib_mappg.torch.layers import dense_stack, init_linear, optional_gru
+from rllib_mappg.names import AUX_VALUES
 from rllib_mappg.torch.model_config import actor_model_config
 
-# Columns the aux phase adds to its own forward pass output.
-AUX_VALUES = "aux_values"
 
 
 def to_env_actions(actions: np.ndarray, space: gym.Space, *, normalize_actions: bool,

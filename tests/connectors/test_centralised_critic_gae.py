@@ -14,8 +14,7 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.evaluation.postprocessing import Postprocessing
 
 from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
-from rllib_mappg.mappg import CRITIC_ROWS
-from rllib_mappg.torch.centralised_critic_torch_rl_module import CRITIC_MODULE_ID
+from rllib_mappg.names import CRITIC_MODULE_ID, CRITIC_ROWS
 from tests.test_mappg import tiny
 
 GAMMA, LAMBDA = 0.9, 0.8

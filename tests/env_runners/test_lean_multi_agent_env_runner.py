@@ -19,7 +19,8 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.tune.registry import register_env
 
-from rllib_mappg.callbacks import TEAM_RETURN_KEY, TeamReturnCallback
+from rllib_mappg.callbacks import TeamReturnCallback
+from rllib_mappg.names import TEAM_RETURN_KEY
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
 from tests.test_mappg import tiny
 

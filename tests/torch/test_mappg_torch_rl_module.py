@@ -11,7 +11,8 @@ from rllib_mappg.torch.centralised_critic_torch_rl_module import (
     CentralisedCriticTorchRLModule,
     ValueNorm,
 )
-from rllib_mappg.torch.mappg_torch_rl_module import AUX_VALUES, MAPPGActorTorchRLModule
+from rllib_mappg.names import AUX_VALUES
+from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
 
 OBS_DIM, STATE_DIM, B, T = 5, 9, 4, 3
 
