@@ -37,7 +37,7 @@ from rllib_mappg.algorithm_common import (
 )
 from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
 from rllib_mappg.memory_estimate import space_bytes
-from rllib_mappg.multi_agent_config import (
+from rllib_mappg.multi_agent_config import (  # noqa: F401 (re-exported)
     MultiAgentEnvConfigMixin,
     make_env_instance,
     map_agent_to_own_module,

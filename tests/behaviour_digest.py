@@ -38,6 +38,17 @@ CASES: Dict[str, Dict[str, Any]] = {
                    "aux_critic_epochs": 1, "aux_minibatch_size": 100,
                    "model_config": {"hidden": [16], "gru_hidden": 16, "input_size": 16}},
     },
+    # The aux phase over two thread shards, on the policy phase's Adam at aux_lr,
+    # with PPG's KL (the NMD ablation's objective).
+    "mappg_spread3_shards_shared_ppg": {
+        "file": "mappg_spread.yaml",
+        "config": {**_MPE_SMALL, "train_batch_size_per_learner": 640, "minibatch_size": 640,
+                   "num_epochs": 1, "aux_interval": 2, "aux_epochs": 2,
+                   "aux_critic_epochs": 1, "aux_minibatch_size": 640,
+                   "learner_thread_shards": 2, "aux_optimizer": "shared", "aux_lr": 1e-3,
+                   "aux_kl": "ppg", "md_anneal": "constant",
+                   "model_config": {"hidden": [16], "gru_hidden": 16, "input_size": 16}},
+    },
     "mappo_walker2x3": {
         "file": "mappo_walker.yaml",
         "config": {"num_env_runners": 0, "num_envs_per_env_runner": 1,

@@ -21,7 +21,7 @@ RECORDED = ROOT / "tests" / "data" / "behaviour_digest.json"
 
 def test_recorded_digest_covers_the_three_algorithms_and_both_phases():
     recorded = json.loads(RECORDED.read_text())
-    assert set(recorded["cases"]) == {"mappg_spread3", "mappo_walker2x3", "maddpg_spread3"}
+    assert {"mappg_spread3", "mappo_walker2x3", "maddpg_spread3"} <= set(recorded["cases"])
     aux = [it["shared_policy"].get("aux_loss") for it in recorded["cases"]["mappg_spread3"]["losses"]]
     # Some iterations ran the aux phase (a number), some did not (nan).
     assert "nan" in aux and any(a not in ("nan", None) for a in aux)

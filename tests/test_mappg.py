@@ -257,8 +257,8 @@ def test_aux_minibatches_are_sized_like_the_policy_phase(aux_minibatch_size, exp
                 minibatch_size=None).build_algo()
     steps = []
     learner = algo.learner_group._learner
-    original = learner._aux_actor_step
-    learner._aux_actor_step = lambda *args: (steps.append(1), original(*args))
+    original = learner.aux_actor_step
+    learner.aux_actor_step = lambda *args: (steps.append(1), original(*args))
     try:
         for _ in range(3):
             algo.train()

@@ -1,9 +1,10 @@
-"""Torch learner of MAPPG: MAPPO policy-phase losses and the auxiliary phase."""
+"""Torch learner of MAPPG: the MAPPO policy phase's losses and updates, and the
+optimiser mechanics (thread shards, several learners, the aux phase's own Adam)
+that ``torch/aux_phase.py`` steps through."""
 
 from __future__ import annotations
 
 import contextlib
-import math
 from typing import Any, Dict, Iterator, Optional, Tuple
 
 import numpy as np
@@ -14,129 +15,19 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
 from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.utils.annotations import override
-from ray.rllib.utils.metrics import ALL_MODULES
 from ray.rllib.utils.torch_utils import clip_gradients
 from ray.rllib.utils.typing import ModuleID
 
 from rllib_mappg.mappg_learner import MAPPGLearner
 from rllib_mappg.multi_agent_config import learner_thread_shards, learner_torch_threads
-from rllib_mappg.names import AUX_VALUES, CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
-from rllib_mappg.torch import distributed
-from rllib_mappg.torch.centralised_critic_torch_rl_module import ValueNorm
+from rllib_mappg.names import CRITIC_MODULE_ID
+from rllib_mappg.torch import aux_phase, distributed
+from rllib_mappg.torch.losses import critic_loss_mask, critic_part, mask_count, masked_mean, value_error_loss
 from rllib_mappg.torch.thread_shards import ThreadShards
-
-
-def masked_mean(x: torch.Tensor, mask: torch.Tensor,
-                count: Optional[torch.Tensor] = None) -> torch.Tensor:
-    """Mean of ``x`` over ``mask``; 0 for an all-masked batch instead of 0/0 = NaN.
-
-    RLlib turns the bootstrap step of an episode whose length is a multiple of
-    max_seq_len into a chunk of its own with nothing unmasked in it.
-
-    ``count``: the denominator to use instead of this mask's count: the whole
-    minibatch's (see :func:`mask_count`) when ``x`` is one thread shard of it, so the
-    shards' terms add up to the minibatch's mean.
-    """
-    mask = mask.to(x.dtype)
-    return (x * mask).sum() / (mask_count(mask) if count is None else count)
-
-
-def mask_count(mask: torch.Tensor) -> torch.Tensor:
-    """The number of unmasked steps, at least 1 (masked_mean's denominator)."""
-    return mask.to(torch.float32).sum().clamp(min=1.0)
-
-
-def value_error_loss(err: torch.Tensor, use_huber: bool, huber_delta: float) -> torch.Tensor:
-    """MAPPO's element-wise value loss: Huber(delta), or err^2 / 2."""
-    if use_huber:
-        abs_err = err.abs()
-        quadratic = (abs_err <= huber_delta).to(err.dtype)
-        return quadratic * err**2 / 2 + (1 - quadratic) * huber_delta * (abs_err - huber_delta / 2)
-    return err**2 / 2
-
-
-def critic_part(batch: Dict[str, Any]) -> Dict[str, Any]:
-    """The part of an actor module's (mini)batch that the critic trains on.
-
-    The rows ``CentralisedCriticGAE`` marked in ``critic_rows``: with a shared
-    policy every agent's rows repeat the same V(s) regression (Spread-3: three
-    copies of every env step), and the critic's mean loss over one copy is the
-    same number at a third of the forward and backward passes. The whole batch
-    where nothing repeats (or the column is absent).
-    """
-    rows = batch.get(CRITIC_ROWS)
-    if rows is None or bool(rows.all()):
-        return batch
-    view = {col: batch[col][rows] for col in (
-        Columns.LOSS_MASK, Postprocessing.VALUE_TARGETS, Columns.VF_PREDS, CRITIC_STATE_IN)
-        if col in batch}
-    view[Columns.OBS] = {"state": batch[Columns.OBS]["state"][rows]}
-    return view
-
-
-def critic_loss_mask(batch: Dict[str, Any]) -> torch.Tensor:
-    """The loss mask of the rows :func:`critic_part` keeps, without gathering the
-    other columns (to count the critic's steps)."""
-    rows = batch.get(CRITIC_ROWS)
-    mask = batch[Columns.LOSS_MASK]
-    return mask if rows is None or bool(rows.all()) else mask[rows]
-
-
-def critic_error_sum(critic, batch: Dict[str, Any], *, use_huber: bool,
-                     huber_delta: float) -> Tuple[torch.Tensor, torch.Tensor]:
-    """The critic's aux-phase value loss on one module's minibatch: the sum of the
-    element-wise loss against the ValueNorm-normalised targets over the unmasked
-    steps (of the rows in ``critic_rows``), and the number of those steps."""
-    batch = critic_part(batch)
-    mask = batch[Columns.LOSS_MASK].float()
-    target = critic.value_norm.normalize(batch[Postprocessing.VALUE_TARGETS])
-    values = critic.batch_values(batch)
-    err = value_error_loss(target - values, use_huber, huber_delta)
-    return (err * mask).sum(), mask.sum()
-
-
-def aux_policy_loss(
-    module,
-    batch: Dict[str, Any],
-    old_dist_inputs: torch.Tensor,
-    value_norm: ValueNorm,
-    *,
-    kl_coeff: float,
-    aux_kl: str,
-    count: Optional[torch.Tensor] = None,
-) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The actor's aux-phase loss (paper eq. 6, observation-based KL as in IV.C).
-
-    ``mirror_descent``: mean (V_aux(s) - R)^2 + kl_coeff * KL(pi_theta || pi_theta_k);
-    ``ppg``:            mean (V_aux(s) - R)^2 + kl_coeff * KL(pi_old || pi_theta) (eq. 3),
-    with R the critic's value targets in ValueNorm's normalised scale (the scale
-    the critic regresses on), means over unmasked steps (over ``count`` steps
-    when ``batch`` is one thread shard of the minibatch, see :func:`masked_mean`).
-
-    Returns (total loss, value term, mean KL).
-    """
-    mask = batch[Columns.LOSS_MASK]
-    out = module.compute_aux_outputs(batch)
-    target = value_norm.normalize(batch[Postprocessing.VALUE_TARGETS])
-    value_loss = masked_mean((out[AUX_VALUES] - target) ** 2, mask, count)
-    dist_cls = module.get_train_action_dist_cls()
-    new = dist_cls.from_logits(out[Columns.ACTION_DIST_INPUTS])
-    old = dist_cls.from_logits(old_dist_inputs)
-    kl = new.kl(old) if aux_kl == "mirror_descent" else old.kl(new)
-    kl = masked_mean(kl, mask, count)
-    return value_loss + kl_coeff * kl, value_loss, kl
 
 
 #: Learner state key of the aux phase's own Adam states (``aux_optimizer="separate"``).
 AUX_OPTIMIZER_COMPONENT = "mappg_aux_optimizers"
-
-
-#: Aux-phase minibatch column: pi_theta_k's action distribution inputs of each row.
-OLD_DIST_INPUTS = "mappg_old_dist_inputs"
-
-
-def _take(batch: Dict[str, Any], idx: torch.Tensor) -> Dict[str, Any]:
-    return tree.map_structure(lambda x: x[idx], batch)
 
 
 class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, TorchLearner):
@@ -213,32 +104,33 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
                 params, eps=float(self.config.adam_eps))
         return self._aux_optimizers[module_id]
 
-    def _aux_actor_step(self, losses: Dict[str, torch.Tensor], module_ids,
-                        grads: Optional[Dict[str, list]] = None) -> None:
-        """One aux-phase gradient step of the actors in ``losses``.
+    def aux_actor_step(self, loss: Optional[torch.Tensor], module_ids,
+                       grads: Optional[Dict[str, list]], stepped: list) -> None:
+        """One aux-phase gradient step of the actors ``stepped`` (those with rows in
+        this minibatch).
 
         ``module_ids``: the actors this phase trains. With several learners all of
         them step on every learner (a learner without rows of a module in this
-        minibatch contributes zeros), so the learners stay identical. ``grads``:
-        per actor, the gradients of its parameters (in ``parameters()`` order)
-        already computed by the thread shards, in place of ``losses``' backward.
+        minibatch contributes zeros), so the learners stay identical. ``loss``: the
+        minibatch's summed actor losses; ``grads``: per actor, the gradients of its
+        parameters (in ``parameters()`` order) already computed by the thread
+        shards, in place of ``loss``'s backward.
         """
-        if self.config.aux_optimizer == "shared":
-            if grads is None:
-                self._gradient_step(losses)
-            else:
-                self._apply_computed_gradients(grads)
-            return
         synced = distributed.world_size() > 1
-        optims = {mid: self._aux_optimizer(mid) for mid in (module_ids if synced else losses)}
+        if not stepped and not synced:
+            return
+        if self.config.aux_optimizer == "shared":
+            self.policy_optimizer_step(loss, grads)
+            return
+        optims = {mid: self._aux_optimizer(mid) for mid in (module_ids if synced else stepped)}
         for optim in optims.values():
             optim.zero_grad(set_to_none=True)
         if grads is not None:
             for mid, module_grads in grads.items():
                 for p, g in zip(self._module[mid].parameters(), module_grads):
                     p.grad = g
-        elif losses:
-            sum(losses.values()).backward()
+        elif stepped:
+            loss.backward()
         if synced:
             self._sync_gradients([
                 p for optim in optims.values()
@@ -422,14 +314,18 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         # spans all actor modules' batches.
         raise NotImplementedError("MAPPGTorchLearner computes all losses in compute_losses().")
 
-    def _gradient_step(self, losses: Dict[str, torch.Tensor]) -> None:
-        grads = self.compute_gradients(losses)
-        grads = {ref: g for ref, g in grads.items() if g is not None}
-        self.apply_gradients(self.postprocess_gradients(grads))
-
-    def _apply_computed_gradients(self, grads: Dict[str, list]) -> None:
-        """``_gradient_step`` for gradients the thread shards computed: per module
-        id, its parameters' gradients in ``parameters()`` order (None: unused)."""
+    def policy_optimizer_step(self, loss: Optional[torch.Tensor],
+                              grads: Optional[Dict[str, list]]) -> None:
+        """One step of the policy phase's optimizers (the aux phase's critic epochs,
+        and its actor steps with ``aux_optimizer="shared"``): from ``loss``'s
+        backward, or from ``grads`` the thread shards computed (per module id, its
+        parameters' gradients in ``parameters()`` order, None: unused)."""
+        if grads is None:
+            # A key of its own: TorchLearner sums the dict's values for one backward.
+            computed = self.compute_gradients({"aux_phase": loss})
+            self.apply_gradients(self.postprocess_gradients(
+                {ref: g for ref, g in computed.items() if g is not None}))
+            return
         for optim in self._optimizer_parameters:
             optim.zero_grad(set_to_none=True)
         by_param = {id(p): g for mid, module_grads in grads.items()
@@ -456,9 +352,15 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         return self._thread_shards.split(minibatch)
 
     @contextlib.contextmanager
-    def _aux_learning_rate(self, module_ids) -> Iterator[None]:
+    def aux_learning_rate(self, module_ids) -> Iterator[None]:
+        """The actors' aux-phase step size for the duration of the block: aux_lr, or
+        the actor's current policy-phase step size (it may follow a schedule), on
+        the aux phase's own Adam (``aux_optimizer="separate"``) or, for the block,
+        on the policy phase's (``"shared"``)."""
         aux_lr = self.config.aux_lr
-        if aux_lr is None:
+        if self.config.aux_optimizer == "separate":
+            self._set_aux_optimizer_lr(module_ids)
+        if aux_lr is None or self.config.aux_optimizer == "separate":
             yield
             return
         saved = []
@@ -472,28 +374,11 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             for optim, lr in saved:
                 self._set_optimizer_lr(optim, lr)
 
-    def _minibatch_splits(self, data: Dict[str, Dict[str, Any]], num_chunks: int
-                          ) -> Tuple[Dict[str, tuple], int]:
-        """The same number of random sequence minibatches for every module.
-
-        Sized like the policy phase's: ``aux_phase_minibatch_size`` timesteps of each
-        module (the widest module decides the count, as RLlib's minibatch
-        iterator does), or one buffered iteration per minibatch.
-        """
-        rows = {mid: d[Columns.LOSS_MASK].shape[0] for mid, d in data.items()}
-        size = self.config.aux_phase_minibatch_size
-        if size is None:
-            num = max(1, num_chunks)
-        else:
-            # Real steps (padding and bootstrap rows excluded).
-            steps = max((int(d[Columns.LOSS_MASK].sum()) for d in data.values()), default=0)
-            num = max(1, math.ceil(steps / size))
-        # Every learner runs as many minibatches as the one with the most data.
-        num = distributed.all_reduce_max_int(num)
-        return {mid: torch.randperm(n).tensor_split(num) for mid, n in rows.items()}, num
-
-    def run_aux_phase(self, *, kl_coeff: float) -> Dict[str, Dict[str, float]]:
-        cfg = self.config
+    def take_aux_buffer(self) -> Tuple[Optional[Dict[str, Dict[str, Any]]], int, list]:
+        """The buffered iterations, one batch per actor, and the buffer cleared:
+        (data or None when no phase runs, buffered iterations, the actors the
+        phase steps). With several learners, one phase on all of them or on none,
+        and each steps every actor."""
         num_chunks = max((len(c) for c in self._aux_buffer.values()), default=0)
         data = {
             mid: tree.map_structure(lambda *xs: torch.cat(xs, dim=0), *chunks)
@@ -501,113 +386,26 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             if mid in self.module
         }
         self.clear_aux_buffer()
-        synced = distributed.world_size() > 1
-        if synced:
-            # One phase on all learners or on none; all of them step every actor.
+        if distributed.world_size() > 1:
             num_chunks = distributed.all_reduce_max_int(num_chunks)
-            if num_chunks == 0:
-                return {}
             module_ids = sorted((mid for mid in self.module.keys() if mid != CRITIC_MODULE_ID),
                                 key=str)
-        elif not data:
-            return {}
-        else:
-            module_ids = list(data)
-        critic = self.module[CRITIC_MODULE_ID].unwrapped()
-        actors = {mid: self.module[mid].unwrapped() for mid in data}
-        # pi_theta_k: the policy at the start of the phase, fixed for all m steps.
-        # The plain forward pass gives the same ACTION_DIST_INPUTS as
-        # compute_aux_outputs (both run the observation branch) without the state
-        # branch's second GRU pass, whose V_aux this needs no value of.
-        with torch.no_grad():
-            old_dist_inputs = {
-                mid: actors[mid].forward_train(d)[Columns.ACTION_DIST_INPUTS]
-                for mid, d in data.items()
-            }
-        sums: Dict[Tuple[str, str], float] = {}
-        counts: Dict[Tuple[str, str], int] = {}
+            return (data if num_chunks else None), num_chunks, module_ids
+        return (data or None), num_chunks, list(data)
 
-        def record(mid: str, key: str, value: torch.Tensor) -> None:
-            sums[(mid, key)] = sums.get((mid, key), 0.0) + float(value.detach())
-            counts[(mid, key)] = counts.get((mid, key), 0) + 1
+    def aux_terms_and_gradients(self, entry, minibatch: Dict[str, Dict[str, Any]]
+                                ) -> Tuple[Dict[str, Any], Optional[Dict[str, list]]]:
+        """An aux loss entry's terms on ``minibatch`` in one pass (gradients None:
+        the caller's step runs the backward) or over the thread shards (the
+        shards' logged terms summed, and their gradients per module)."""
+        shards = self._shards_of(minibatch)
+        if shards is None:
+            return entry.terms(minibatch, minibatch), None
+        grads, outs = self._shard_gradients(
+            shards, lambda shard: entry.terms(shard, minibatch), entry.modules(minibatch))
+        logged = {key: sum(o["logged"][key] for o in outs) for key in outs[0]["logged"]}
+        return {"loss": None, "logged": logged}, grads
 
-        separate = cfg.aux_optimizer == "separate"
-        if separate:
-            self._set_aux_optimizer_lr(list(data))
-        with self._aux_learning_rate([] if separate else list(data)):
-            for _ in range(int(cfg.aux_epochs)):
-                splits, num = self._minibatch_splits(data, num_chunks)
-                for j in range(num):
-                    minibatch = {mid: {**_take(d, splits[mid][j]),
-                                       OLD_DIST_INPUTS: old_dist_inputs[mid][splits[mid][j]]}
-                                 for mid, d in data.items() if len(splits[mid][j])}
-                    steps = {mid: mask_count(b[Columns.LOSS_MASK]) for mid, b in minibatch.items()}
-
-                    def actor_terms(mb, steps=steps):
-                        terms = {mid: aux_policy_loss(
-                            actors[mid], b, b[OLD_DIST_INPUTS], critic.value_norm,
-                            kl_coeff=kl_coeff, aux_kl=cfg.aux_kl, count=steps[mid])
-                            for mid, b in mb.items()}
-                        return {"loss": sum(t[0] for t in terms.values()),
-                                "terms": {mid: [t[0].detach(), t[1].detach(), t[2].detach()]
-                                          for mid, t in terms.items()},
-                                "losses": {mid: t[0] for mid, t in terms.items()}}
-
-                    shards = self._shards_of(minibatch)
-                    if shards is None:
-                        out = actor_terms(minibatch)
-                        terms, losses, grads = out["terms"], out["losses"], None
-                    else:
-                        grads, outs = self._shard_gradients(shards, actor_terms, list(minibatch))
-                        terms = {mid: [sum(o["terms"][mid][i] for o in outs) for i in range(3)]
-                                 for mid in minibatch}
-                        losses = {mid: t[0] for mid, t in terms.items()}
-                    for mid, (loss, v_loss, kl) in terms.items():
-                        self._check_finite(loss, "aux-phase loss", mid)
-                        record(mid, "aux_value_loss", v_loss)
-                        record(mid, "aux_kl", kl)
-                        record(mid, "aux_loss", loss)
-                    if losses or synced:
-                        self._aux_actor_step(losses, module_ids, grads)
-
-        for _ in range(int(cfg.aux_critic_epochs)):
-            splits, num = self._minibatch_splits(data, num_chunks)
-            for j in range(num):
-                minibatch = {mid: _take(d, splits[mid][j])
-                             for mid, d in data.items() if len(splits[mid][j])}
-                count = sum((critic_loss_mask(b).float().sum()
-                             for b in minibatch.values()), torch.zeros(()))
-
-                def critic_terms(mb, count=count):
-                    # A shard may hold no critic rows of a module (nothing to pass).
-                    err_sum = sum((critic_error_sum(critic, b, use_huber=cfg.use_huber,
-                                                    huber_delta=cfg.huber_delta)[0]
-                                   for b in mb.values()
-                                   if mb is minibatch or critic_loss_mask(b).shape[0]),
-                                  torch.zeros(()))
-                    critic_loss = err_sum / count.clamp(min=1.0)
-                    return {"loss": cfg.vf_loss_coeff * critic_loss,
-                            "critic_loss": critic_loss.detach()}
-
-                shards = self._shards_of(minibatch)
-                if shards is None:
-                    out = critic_terms(minibatch)
-                    critic_loss = out["critic_loss"]
-                    self._check_finite(critic_loss, "aux-phase critic loss", CRITIC_MODULE_ID)
-                    self._gradient_step({CRITIC_MODULE_ID: out["loss"]})
-                else:
-                    grads, outs = self._shard_gradients(shards, critic_terms, [CRITIC_MODULE_ID])
-                    critic_loss = sum(o["critic_loss"] for o in outs)
-                    self._check_finite(critic_loss, "aux-phase critic loss", CRITIC_MODULE_ID)
-                    self._apply_computed_gradients(grads)
-                if count > 0:
-                    record(CRITIC_MODULE_ID, "aux_critic_loss", critic_loss)
-
-        results: Dict[str, Dict[str, float]] = {}
-        for (mid, key), total in sums.items():
-            results.setdefault(mid, {})[key] = total / counts[(mid, key)]
-        results[ALL_MODULES] = {
-            "md_beta": float(kl_coeff),
-            "aux_num_sequences": float(sum(d[Columns.LOSS_MASK].shape[0] for d in data.values())),
-        }
-        return results
+    @override(MAPPGLearner)
+    def run_aux_phase(self, *, kl_coeff: float) -> Dict[str, Dict[str, float]]:
+        return aux_phase.run_aux_phase(self, kl_coeff=kl_coeff)
