@@ -15,16 +15,14 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from rllib_mappg.registry import ALGORITHMS, register_algorithms  # noqa: F401 (public)
+
 __version__ = "0.2.0"
 
 #: Public name -> the module that defines it (loaded on first use).
 _LAZY = {
-    "MAPPG": "rllib_mappg.mappg",
-    "MAPPO": "rllib_mappg.mappg",
-    "MAPPGConfig": "rllib_mappg.mappg",
-    "MAPPOConfig": "rllib_mappg.mappg",
-    "MADDPG": "rllib_mappg.maddpg",
-    "MADDPGConfig": "rllib_mappg.maddpg",
+    **{name: module for name, (module, _) in ALGORITHMS.items()},
+    **{f"{name}Config": module for name, (module, _) in ALGORITHMS.items()},
     "register_envs": "rllib_mappg.envs",
 }
 
@@ -39,27 +37,6 @@ def __getattr__(name: str) -> Any:
 
 def __dir__():
     return sorted(set(globals()) | set(_LAZY))
-
-
-def register_algorithms() -> None:
-    """Register "MAPPG", "MAPPO" and "MADDPG" as Tune trainables, and the envs.
-
-    `run: MAPPG` in YAML files and Tune look trainables up by name. Importing
-    ``rllib_mappg.mappg`` / ``rllib_mappg.maddpg`` (which any use of their classes
-    does) registers them; call this where only names are used. Tune's registry
-    forgets registrations across a ``ray.shutdown()``: call it again after starting a
-    new Ray session in the same process.
-    """
-    from ray.tune.registry import register_trainable
-
-    from rllib_mappg.envs import register_envs
-    from rllib_mappg.maddpg import MADDPG
-    from rllib_mappg.mappg import MAPPG, MAPPO
-
-    register_envs()
-    register_trainable("MAPPG", MAPPG)
-    register_trainable("MAPPO", MAPPO)
-    register_trainable("MADDPG", MADDPG)
 
 
 __all__ = ["MADDPG", "MADDPGConfig", "MAPPG", "MAPPO", "MAPPGConfig", "MAPPOConfig",

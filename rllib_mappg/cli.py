@@ -19,17 +19,16 @@ from rllib_mappg.cli_common import CLIError, importable, parse_json_object  # no
 from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
 from rllib_mappg.experiment_files import ExperimentFileError, deep_update, load_experiment_file
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
+from rllib_mappg.registry import ALGORITHMS, algorithm_class
 
 #: Algorithms ``run:`` may name.
-RUNNABLE = ("MAPPG", "MAPPO", "MADDPG")
+RUNNABLE = tuple(ALGORITHMS)
 DEFAULT_STORAGE = "~/ray_results"
 DEFAULT_CHECKPOINT_FREQ = 10
 
 
 def _algo_classes() -> Dict[str, type]:
-    from rllib_mappg import MADDPG, MAPPG, MAPPO
-
-    return {"MAPPG": MAPPG, "MAPPO": MAPPO, "MADDPG": MADDPG}
+    return {name: algorithm_class(name) for name in ALGORITHMS}
 
 
 def load_experiments(path: str) -> Dict[str, Dict[str, Any]]:

@@ -31,6 +31,7 @@ import numpy as np
 
 from rllib_mappg.names import TEAM_RETURN_KEY
 from rllib_mappg.experiments.spec import ALGOS, TASKS
+from rllib_mappg.registry import ALGORITHMS
 from rllib_mappg.experiments.stats import (
     LAST_K,
     align,
@@ -136,7 +137,7 @@ def _trial_dirs(root: Path) -> List[Path]:
 
 def _trainable_of(trial_dir: Path, params: dict) -> str:
     prefix = trial_dir.name.split("_", 1)[0]
-    if prefix in ("MAPPG", "MAPPO", "MADDPG"):
+    if prefix in ALGORITHMS:
         return "MAPPO" if prefix == "MAPPG" and params.get("use_aux_phase") is False else prefix
     if "replay_buffer_capacity" in params:
         return "MADDPG"
