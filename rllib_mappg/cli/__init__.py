@@ -19,6 +19,13 @@ from rllib_mappg.cli_common import CLIError, importable, parse_json_object  # no
 from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
 from rllib_mappg.experiment_files import ExperimentFileError, deep_update, load_experiment_file
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
+from rllib_mappg.cli.search_space import (  # noqa: F401 (resolve_search_spaces: public)
+    count_trials,
+    first_variant,
+    get_path,
+    resolve_search_spaces,
+    variants_to_validate,
+)
 from rllib_mappg.registry import ALGORITHMS, algorithm_class
 
 #: Algorithms ``run:`` may name.
@@ -47,90 +54,6 @@ def load_experiments(path: str) -> Dict[str, Dict[str, Any]]:
     return data
 
 
-#: YAML forms of Tune's search spaces besides ``grid_search``: ``{choice: [a, b]}``,
-#: ``{uniform: [low, high]}``, ``{loguniform: [low, high]}``, ``{randint: [low, high]}``.
-SAMPLERS = ("choice", "uniform", "loguniform", "randint")
-
-
-def _sampler_kind(value: Any) -> Optional[str]:
-    if isinstance(value, dict) and len(value) == 1:
-        (key,) = value
-        if key in SAMPLERS:
-            return key
-    return None
-
-
-def resolve_search_spaces(config: Dict[str, Any]) -> Dict[str, Any]:
-    """Turns the YAML sampler forms into Tune domains (``grid_search`` stays as is)."""
-    from ray import tune
-
-    out = {}
-    for key, value in config.items():
-        kind = _sampler_kind(value)
-        if kind == "choice":
-            out[key] = tune.choice(list(value[kind]))
-        elif kind is not None:
-            args = value[kind]
-            if not (isinstance(args, list) and len(args) == 2):
-                raise CLIError(f"config.{key}: {{{kind}: [low, high]}} needs two numbers, got {args!r}.")
-            out[key] = getattr(tune, kind)(*args)
-        elif isinstance(value, dict) and "grid_search" not in value:
-            out[key] = resolve_search_spaces(value)
-        else:
-            out[key] = value
-    return out
-
-
-def _first_variant(config: Dict[str, Any]) -> Dict[str, Any]:
-    """The config with every search space replaced by one value, for validation."""
-    out = {}
-    for key, value in config.items():
-        kind = _sampler_kind(value)
-        if isinstance(value, dict) and "grid_search" in value:
-            out[key] = value["grid_search"][0]
-        elif kind == "choice":
-            out[key] = value[kind][0]
-        elif kind is not None:
-            low = value[kind][0]
-            out[key] = int(low) if kind == "randint" else low
-        elif isinstance(value, dict):
-            out[key] = _first_variant(value)
-        else:
-            out[key] = value
-    return out
-
-
-def _alternatives(config: Dict[str, Any], prefix: Tuple[str, ...] = ()):
-    """(path, value) for every value a search space may take that ``_first_variant``
-    does not: the other grid values and the samplers' upper bounds."""
-    for key, value in config.items():
-        kind = _sampler_kind(value)
-        path = prefix + (key,)
-        if isinstance(value, dict) and "grid_search" in value:
-            for v in list(value["grid_search"])[1:]:
-                yield path, v
-        elif kind == "choice":
-            for v in list(value[kind])[1:]:
-                yield path, v
-        elif kind is not None:
-            args = value[kind]
-            if not (isinstance(args, list) and len(args) == 2):
-                raise CLIError(f"config.{'.'.join(path)}: {{{kind}: [low, high]}} needs two "
-                               f"numbers, got {args!r}.")
-            yield path, int(args[1]) - 1 if kind == "randint" else args[1]
-        elif isinstance(value, dict):
-            yield from _alternatives(value, path)
-
-
-def _set_path(config: Dict[str, Any], path: Tuple[str, ...], value: Any) -> Dict[str, Any]:
-    out = dict(config)
-    if len(path) == 1:
-        out[path[0]] = value
-    else:
-        out[path[0]] = _set_path(dict(out.get(path[0]) or {}), path[1:], value)
-    return out
-
-
 def validate_experiment(exp: Dict[str, Any]) -> None:
     """Builds and validates the algorithm config in this process, before Tune starts
     any worker, so that typos and bad values fail fast with a clear message: the
@@ -144,26 +67,16 @@ def validate_experiment(exp: Dict[str, Any]) -> None:
     except ValueError as e:
         raise CLIError(str(e))
     algo_cls = _algo_classes()[exp["run"]]
-    raw = dict(exp.get("config") or {})
-    first = _first_variant(raw)
-    variants = [((), first)] + [(path, _set_path(first, path, v))
-                                for path, v in _alternatives(raw)]
-    for path, config_dict in variants:
+    for path, config_dict in variants_to_validate(dict(exp.get("config") or {})):
         if exp.get("env") is not None:
             config_dict = {**config_dict, "env": exp["env"]}
         try:
             config = algo_cls.get_default_config().update_from_dict(config_dict)
             config.validate()
         except (ValueError, TypeError, KeyError) as e:
-            where = (f" (search space {'.'.join(path)} = {_get_path(config_dict, path)!r})"
+            where = (f" (search space {'.'.join(path)} = {get_path(config_dict, path)!r})"
                      if path else "")
             raise CLIError(f"Invalid config for {exp['run']}{where}: {e}")
-
-
-def _get_path(config: Dict[str, Any], path: Tuple[str, ...]) -> Any:
-    for key in path:
-        config = config[key]
-    return config
 
 
 def _fmt(value: Any, spec: str = ".1f") -> str:
@@ -299,19 +212,6 @@ def trial_label(trial: Any) -> str:
     return values or trial.trial_id
 
 
-def _count_variants(config: Dict[str, Any]) -> int:
-    """Trials per sample: the product of grid sizes (2 for any sampler, i.e. "many")."""
-    n = 1
-    for value in config.values():
-        if isinstance(value, dict) and "grid_search" in value:
-            n *= len(value["grid_search"])
-        elif _sampler_kind(value):
-            n *= 2
-        elif isinstance(value, dict):
-            n *= _count_variants(value)
-    return n
-
-
 def logger_callbacks(name: str, wandb_project: Optional[str] = None,
                      mlflow_uri: Optional[str] = None) -> List[Any]:
     """Tune's own Weights & Biases / MLflow loggers for the flags given (none by
@@ -362,7 +262,7 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
     _check_trial_fits(algo_cls, exp)
     num_samples = int(exp.get("num_samples", 1))
     printer = _make_printer()(
-        many_trials=_count_variants(dict(exp.get("config") or {})) * num_samples > 1, stop=stop,
+        many_trials=count_trials(dict(exp.get("config") or {})) * num_samples > 1, stop=stop,
     )
     run_config = tune.RunConfig(
         name=name,
@@ -489,7 +389,7 @@ def _check_trial_fits(algo_cls, exp: Dict[str, Any]) -> None:
     On a cluster named by RAY_ADDRESS (which may autoscale) it only warns."""
     import ray
 
-    config_dict = _first_variant(dict(exp.get("config") or {}))
+    config_dict = first_variant(dict(exp.get("config") or {}))
     if exp.get("env") is not None:
         config_dict["env"] = exp["env"]
     config = algo_cls.get_default_config().update_from_dict(config_dict)
@@ -715,6 +615,3 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"rllib: error: {e}", file=sys.stderr)
         return 2
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,5 @@
+import sys
+
+from rllib_mappg.cli import main
+
+sys.exit(main())
