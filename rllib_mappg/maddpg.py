@@ -20,7 +20,6 @@ import gymnasium as gym
 import numpy as np
 from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
-from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import (
@@ -29,8 +28,6 @@ from ray.rllib.utils.metrics import (
     NUM_ENV_STEPS_SAMPLED_LIFETIME,
 )
 
-from rllib_mappg.callbacks import TeamReturnCallback
-from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
 from rllib_mappg.algorithm_common import (
     LocalEvaluationMixin,
     VerifiedCheckpointMixin,
@@ -112,21 +109,11 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
 
     def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
         super().__init__(algo_class=algo_class or MADDPG)
+        self._set_centralised_critic_defaults()
         self.lr = 5e-4
         self.gamma = 0.99
-        self.grad_clip = 10.0
-        self.grad_clip_by = "global_norm"
         self.train_batch_size_per_learner = 400
-        self.rollout_fragment_length = "auto"
-        self.num_env_runners = 2
-        self.num_envs_per_env_runner = 32
-        self.num_cpus_per_env_runner = 0.5
-        self.env_runner_cls = LeanMultiAgentEnvRunner
-        self.use_lean_env_runner = True
         self.torch_threads_per_learner = 1
-        self.callbacks_class = TeamReturnCallback
-        self._model_config = {}
-        self.share_policy = True
         self.env_steps_per_iteration = 1600
         self.updates_per_iteration = 64
         self.learning_starts = 400
@@ -163,9 +150,7 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
     ) -> "MADDPGConfig":
         """Sets MADDPG's training options (see the class docstring for each one)."""
         super().training(**kwargs)
-        for key, value in dict(locals()).items():
-            if key not in ("self", "kwargs", "__class__") and value is not NotProvided:
-                setattr(self, key, value)
+        self._set_options(dict(locals()))
         return self
 
     @property
@@ -189,16 +174,10 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
             row += space_bytes(spaces[0]["state"])
         return int(self.env_steps_per_iteration), 2 * int(self.replay_buffer_capacity) * row
 
-    @override(AlgorithmConfig)
-    def validate(self) -> None:
-        self._check_unknown_keys()
-        self._check_maddpg_options()
-        self._check_sampling_options()
-        maddpg_model_config(self._model_config if isinstance(self._model_config, dict) else {})
-        self._set_policies_and_check_env()
-        super().validate()
+    def _check_model_config(self, model_config: Dict[str, Any]) -> None:
+        maddpg_model_config(model_config)
 
-    def _check_maddpg_options(self) -> None:
+    def _check_own_options(self) -> None:
         check_ranges(self, COMMON_RANGES, type(self).__name__)
         check_ranges(self, MADDPG_RANGES, type(self).__name__)
 
@@ -228,34 +207,23 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         modules = [self.policy_mapping_fn(a, None) for a in ordered]
         return ordered, modules, [act_spaces[a] for a in ordered]
 
-    @override(AlgorithmConfig)
-    def get_multi_rl_module_spec(self, *, env=None, spaces=None, inference_only=False,
-                                 **kwargs) -> MultiRLModuleSpec:
-        spec = super().get_multi_rl_module_spec(
-            env=env, spaces=spaces, inference_only=inference_only, **kwargs
-        )
-        # The critic is learner-only: env runners (inference_only) never build it.
-        if not inference_only and CRITIC_MODULE_ID not in spec.rl_module_specs:
-            from rllib_mappg.torch.maddpg_torch_rl_module import MADDPGCriticTorchRLModule
+    def _critic_module_spec(self, actor_spec: RLModuleSpec) -> RLModuleSpec:
+        from rllib_mappg.torch.maddpg_torch_rl_module import MADDPGCriticTorchRLModule
 
-            _, _, act_spaces = self.agent_layout()
-            actor_spec = next(iter(spec.rl_module_specs.values()))
-            state_space = actor_spec.observation_space["state"]
-            spec.add_modules({
-                CRITIC_MODULE_ID: RLModuleSpec(
-                    module_class=MADDPGCriticTorchRLModule,
-                    observation_space=state_space,
-                    action_space=actor_spec.action_space,
-                    model_config={
-                        **self.model_config,
-                        "state_dim": int(math.prod(state_space.shape)),
-                        "action_dims": [action_dim(s) for s in act_spaces],
-                        "num_agents": len(act_spaces),
-                    },
-                    learner_only=True,
-                )
-            })
-        return spec
+        _, _, act_spaces = self.agent_layout()
+        state_space = actor_spec.observation_space["state"]
+        return RLModuleSpec(
+            module_class=MADDPGCriticTorchRLModule,
+            observation_space=state_space,
+            action_space=actor_spec.action_space,
+            model_config={
+                **self.model_config,
+                "state_dim": int(math.prod(state_space.shape)),
+                "action_dims": [action_dim(s) for s in act_spaces],
+                "num_agents": len(act_spaces),
+            },
+            learner_only=True,
+        )
 
 
 class MADDPG(VerifiedCheckpointMixin, LocalEvaluationMixin, Algorithm):
@@ -273,6 +241,24 @@ class MADDPG(VerifiedCheckpointMixin, LocalEvaluationMixin, Algorithm):
     @override(Algorithm)
     def get_default_config(cls) -> MADDPGConfig:
         return MADDPGConfig()
+
+    @staticmethod
+    def progress_parts(result: Dict[str, Any]) -> List[str]:
+        """MADDPG's fields of ``rllib train``'s progress line: throughput, update
+        count and time, buffer size, the critic's and actors' losses."""
+        from rllib_mappg.cli.progress import fmt
+
+        maddpg = result.get(MADDPG_RESULTS, {})
+        critic = result.get(LEARNER_RESULTS, {}).get(CRITIC_MODULE_ID, {})
+        return [
+            f"{fmt(maddpg.get('env_steps_per_s'), '.0f')} steps/s",
+            f"sample {fmt(maddpg.get('sample_time_s'), '.2f')}s",
+            f"updates {fmt(maddpg.get('updates'), '.0f')} in "
+            f"{fmt(maddpg.get('update_time_s'), '.2f')}s",
+            f"buffer {fmt(maddpg.get('buffer_size'), '.0f')}",
+            f"critic_loss {fmt(critic.get('critic_loss'), '.4f')} "
+            f"actor_loss {fmt(critic.get('actor_loss'), '.4f')}",
+        ]
 
     @override(Algorithm)
     def setup(self, config) -> None:

@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any, Dict, Optional, Type, Union
+from typing import Any, Dict, List, Optional, Type, Union
 
 import ray
 from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
-from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import (
@@ -28,8 +27,6 @@ from ray.rllib.utils.metrics import (
     NUM_MODULE_STEPS_TRAINED_LIFETIME,
 )
 
-from rllib_mappg.callbacks import TeamReturnCallback
-from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
 from rllib_mappg.algorithm_common import (
     LocalEvaluationMixin,
     VerifiedCheckpointMixin,
@@ -180,26 +177,14 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
     def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
         super().__init__(algo_class=algo_class or MAPPG)
         # RLlib base settings, MAPPO's values.
+        self._set_centralised_critic_defaults()
         self.lr = 7e-4
         self.gamma = 0.99
-        self.grad_clip = 10.0
-        self.grad_clip_by = "global_norm"
         self.num_epochs = 10
         self.minibatch_size = None
         self.train_batch_size_per_learner = 3200
-        # Split the train batch evenly over all envs of all runners (RLlib's base
-        # default of 200 steps per env would overshoot small batches).
-        self.rollout_fragment_length = "auto"
-        # Sampling: two runners, one per core (see the class docstring).
-        self.num_env_runners = 2
-        self.num_envs_per_env_runner = 32
-        self.num_cpus_per_env_runner = 0.5
-        self.env_runner_cls = LeanMultiAgentEnvRunner
-        self.use_lean_env_runner = True
         self.torch_threads_per_learner = "auto"
         self.learner_thread_shards = "auto"
-        self.callbacks_class = TeamReturnCallback
-        self._model_config = {}
         # Policy phase.
         self.lambda_ = 0.95
         self.bootstrap_time_limit = True
@@ -211,7 +196,6 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         self.huber_delta = 10.0
         self.vf_loss_coeff = 1.0
         self.entropy_coeff = 0.01
-        self.share_policy = True
         # Auxiliary phase.
         self.use_aux_phase = True
         self.aux_interval = 4
@@ -262,9 +246,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
     ) -> "MAPPGConfig":
         """Sets MAPPG's training options (see the class docstring for each one)."""
         super().training(**kwargs)
-        for key, value in dict(locals()).items():
-            if key not in ("self", "kwargs", "__class__") and value is not NotProvided:
-                setattr(self, key, value)
+        self._set_options(dict(locals()))
         return self
 
     @override(AlgorithmConfig)
@@ -285,30 +267,18 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         # RLlib's connectors read max_seq_len from every module's model_config.
         return super()._model_config_auto_includes | ACTOR_DEFAULTS | CRITIC_DEFAULTS
 
-    @override(AlgorithmConfig)
-    def get_multi_rl_module_spec(self, *, env=None, spaces=None, inference_only=False,
-                                 **kwargs) -> MultiRLModuleSpec:
-        spec = super().get_multi_rl_module_spec(
-            env=env, spaces=spaces, inference_only=inference_only, **kwargs
+    def _critic_module_spec(self, actor_spec: RLModuleSpec) -> RLModuleSpec:
+        from rllib_mappg.torch.centralised_critic_torch_rl_module import (
+            CentralisedCriticTorchRLModule,
         )
-        # The critic is learner-only: env runners (inference_only) never build it.
-        if not inference_only and CRITIC_MODULE_ID not in spec.rl_module_specs:
-            from rllib_mappg.torch.centralised_critic_torch_rl_module import (
-                CentralisedCriticTorchRLModule,
-            )
 
-            actor_spec = next(iter(spec.rl_module_specs.values()))
-            state_space = actor_spec.observation_space["state"]
-            spec.add_modules({
-                CRITIC_MODULE_ID: RLModuleSpec(
-                    module_class=CentralisedCriticTorchRLModule,
-                    observation_space=state_space,
-                    action_space=actor_spec.action_space,
-                    model_config=self.model_config,
-                    learner_only=True,
-                )
-            })
-        return spec
+        return RLModuleSpec(
+            module_class=CentralisedCriticTorchRLModule,
+            observation_space=actor_spec.observation_space["state"],
+            action_space=actor_spec.action_space,
+            model_config=self.model_config,
+            learner_only=True,
+        )
 
     @property
     def aux_phase_minibatch_size(self) -> Optional[int]:
@@ -340,16 +310,10 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         step = sum(space_bytes(space) for space in obs_spaces.values())
         return batch, (int(self.aux_interval) * batch * step if self.use_aux_phase else 0)
 
-    @override(AlgorithmConfig)
-    def validate(self) -> None:
-        self._check_unknown_keys()
-        self._check_mappg_options()
-        self._check_sampling_options()
-        check_model_config(self._model_config if isinstance(self._model_config, dict) else {})
-        self._set_policies_and_check_env()
-        super().validate()
+    def _check_model_config(self, model_config: Dict[str, Any]) -> None:
+        check_model_config(model_config)
 
-    def _check_mappg_options(self) -> None:
+    def _check_own_options(self) -> None:
         check_ranges(self, COMMON_RANGES, type(self).__name__)
         check_ranges(self, MAPPG_RANGES, type(self).__name__)
         for key, modes in (("aux_kl", AUX_KL_MODES), ("aux_optimizer", AUX_OPTIMIZER_MODES),
@@ -404,6 +368,31 @@ class MAPPG(VerifiedCheckpointMixin, LocalEvaluationMixin, Algorithm):
     @override(Algorithm)
     def get_default_config(cls) -> MAPPGConfig:
         return MAPPGConfig()
+
+    @staticmethod
+    def progress_parts(result: Dict[str, Any]) -> List[str]:
+        """MAPPG's fields of ``rllib train``'s progress line: throughput, phase times
+        and, in aux iterations, the aux phase's losses (means over actors)."""
+        from rllib_mappg.cli.progress import fmt
+
+        mappg = result.get(MAPPG_RESULTS, {})
+        parts = [
+            f"{fmt(mappg.get('env_steps_per_s'), '.0f')} steps/s",
+            f"sample {fmt(mappg.get('sample_time_s'), '.2f')}s",
+            f"policy {fmt(mappg.get('policy_phase_time_s'), '.2f')}s",
+        ]
+        if mappg.get("aux_phase_ran"):
+            modules = [m for m in result.get(LEARNER_RESULTS, {}).values() if isinstance(m, dict)]
+            value_losses = [m["aux_value_loss"] for m in modules if "aux_value_loss" in m]
+            kls = [m["aux_kl"] for m in modules if "aux_kl" in m]
+            critic = [m["aux_critic_loss"] for m in modules if "aux_critic_loss" in m]
+            parts.append(
+                f"aux {fmt(mappg.get('aux_phase_time_s'), '.2f')}s "
+                f"md_beta {fmt(mappg.get('md_beta'), '.3f')} "
+                f"aux_value_loss {fmt(sum(value_losses) / max(len(value_losses), 1), '.4f')} "
+                f"aux_kl {fmt(sum(kls) / max(len(kls), 1), '.2e')} "
+                f"aux_critic_loss {fmt(critic[0] if critic else float('nan'), '.4f')}")
+        return parts
 
     @override(Algorithm)
     def save_to_path(self, path=None, *, state=None, **kwargs) -> str:

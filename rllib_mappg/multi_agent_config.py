@@ -63,8 +63,73 @@ class MultiAgentEnvConfigMixin:
     AlgorithmConfig)``) so that ``update_from_dict`` wraps RLlib's.
 
     Expects the config to define ``share_policy``, ``use_lean_env_runner`` and
-    ``torch_threads_per_learner`` (documented on each algorithm's config).
+    ``torch_threads_per_learner`` (documented on each algorithm's config), and to
+    implement ``_check_own_options``, ``_check_model_config`` and
+    ``_critic_module_spec``: the shared ``validate`` and ``get_multi_rl_module_spec``
+    call them.
     """
+
+    def _set_centralised_critic_defaults(self) -> None:
+        """The defaults MAPPG/MAPPO and MADDPG share: global-norm clipping at 10, one
+        iteration's sample split evenly over two runners (one per core) x 32 envs,
+        the lean env runner, the team-return metric, one shared actor."""
+        from rllib_mappg.callbacks import TeamReturnCallback
+        from rllib_mappg.env_runners import LeanMultiAgentEnvRunner
+
+        self.grad_clip = 10.0
+        self.grad_clip_by = "global_norm"
+        # Split the train batch evenly over all envs of all runners (RLlib's base
+        # default of 200 steps per env would overshoot small batches).
+        self.rollout_fragment_length = "auto"
+        self.num_env_runners = 2
+        self.num_envs_per_env_runner = 32
+        self.num_cpus_per_env_runner = 0.5
+        self.env_runner_cls = LeanMultiAgentEnvRunner
+        self.use_lean_env_runner = True
+        self.callbacks_class = TeamReturnCallback
+        self._model_config = {}
+        self.share_policy = True
+
+    def _set_options(self, options: Dict[str, Any]) -> None:
+        """Sets the provided ones of an algorithm's ``training()`` keyword arguments
+        (``options``: its ``locals()``)."""
+        from ray.rllib.algorithms.algorithm_config import NotProvided
+
+        for key, value in options.items():
+            if key not in ("self", "kwargs", "__class__") and value is not NotProvided:
+                setattr(self, key, value)
+
+    def validate(self) -> None:
+        # Unknown keys first (a typo explains later errors), the algorithm's own
+        # options and model_config, then the env, then RLlib's own checks.
+        self._check_unknown_keys()
+        self._check_own_options()
+        self._check_sampling_options()
+        self._check_model_config(self._model_config if isinstance(self._model_config, dict) else {})
+        self._set_policies_and_check_env()
+        super().validate()
+
+    def _check_own_options(self) -> None:
+        """Raises ValueError for an out-of-range option of the algorithm."""
+        raise NotImplementedError
+
+    def _check_model_config(self, model_config: Dict[str, Any]) -> None:
+        """Raises ValueError for an unknown or bad ``model_config`` key."""
+        raise NotImplementedError
+
+    def get_multi_rl_module_spec(self, *, env=None, spaces=None, inference_only=False, **kwargs):
+        spec = super().get_multi_rl_module_spec(
+            env=env, spaces=spaces, inference_only=inference_only, **kwargs
+        )
+        # The critic is learner-only: env runners (inference_only) never build it.
+        if not inference_only and CRITIC_MODULE_ID not in spec.rl_module_specs:
+            actor_spec = next(iter(spec.rl_module_specs.values()))
+            spec.add_modules({CRITIC_MODULE_ID: self._critic_module_spec(actor_spec)})
+        return spec
+
+    def _critic_module_spec(self, actor_spec):
+        """The learner-only critic's RLModuleSpec (on the actors' global state)."""
+        raise NotImplementedError
 
     @classmethod
     def from_tuned_example(cls, name: str):

@@ -112,6 +112,23 @@ def test_iteration_line_shows_aux_metrics():
     assert "aux_value_loss 0.2500" in line and "aux_critic_loss 0.5000" in line
 
 
+
+def test_maddpg_line_comes_from_its_own_class_by_name_or_result_key():
+    result = {
+        "training_iteration": 2, "num_env_steps_sampled_lifetime": 3200,
+        "env_runners": {"team_episode_return_mean": -150.0},
+        "maddpg": {"env_steps_per_s": 800.0, "sample_time_s": 1.5, "updates": 64,
+                   "update_time_s": 2.25, "buffer_size": 3200},
+        "learners": {"shared_critic": {"critic_loss": 0.125, "actor_loss": -1.5}},
+    }
+    line = iteration_line(result)
+    assert line == iteration_line(result, algorithm="MADDPG")
+    assert line.endswith("| 800 steps/s | sample 1.50s | updates 64 in 2.25s | buffer 3200 | "
+                         "critic_loss 0.1250 actor_loss -1.5000")
+    # MAPPO's line: MAPPG's fields, no aux part in a result without an aux phase.
+    mappo = iteration_line({"mappg": {"env_steps_per_s": 10.0}}, algorithm="MAPPO")
+    assert mappo.endswith("| 10 steps/s | sample -s | policy -s")
+
 def test_progress_text_gives_share_elapsed_and_eta():
     result = {"num_env_steps_sampled_lifetime": 500, "training_iteration": 1, "time_total_s": 100.0}
     assert progress_text(result, {"num_env_steps_sampled_lifetime": 2000}) == (

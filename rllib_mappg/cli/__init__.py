@@ -9,7 +9,6 @@ result.json, TensorBoard events, checkpoints) under ``--storage-path``.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 from pathlib import Path
@@ -19,6 +18,12 @@ from rllib_mappg.cli_common import CLIError, importable, parse_json_object  # no
 from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
 from rllib_mappg.experiment_files import ExperimentFileError, deep_update, load_experiment_file
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
+from rllib_mappg.cli.progress import (  # noqa: F401 (public: iteration_line, progress_text)
+    iteration_line,
+    make_printer,
+    progress_text,
+    trial_label,
+)
 from rllib_mappg.cli.search_space import (  # noqa: F401 (resolve_search_spaces: public)
     count_trials,
     first_variant,
@@ -79,139 +84,6 @@ def validate_experiment(exp: Dict[str, Any]) -> None:
             raise CLIError(f"Invalid config for {exp['run']}{where}: {e}")
 
 
-def _fmt(value: Any, spec: str = ".1f") -> str:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        return "-"
-    return "-" if math.isnan(value) else format(value, spec)
-
-
-#: Stop criteria that count up from 0, so the share reached says how far a run is.
-PROGRESS_COUNTERS = {"num_env_steps_sampled_lifetime": "env steps", "training_iteration": "iterations",
-                     "time_total_s": "s"}
-
-
-def _clock(seconds: float) -> str:
-    seconds = int(round(max(seconds, 0.0)))
-    hours, rest = divmod(seconds, 3600)
-    return f"{hours}:{rest // 60:02d}:{rest % 60:02d}"
-
-
-def _count(value: float) -> str:
-    for size, suffix in ((1e6, "M"), (1e3, "k")):
-        if value >= size:
-            return f"{value / size:g}{suffix}"
-    return f"{value:g}"
-
-
-def progress_text(result: Dict[str, Any], stop: Optional[Dict[str, Any]]) -> str:
-    """How far a trial is towards its stop criteria: "12.5% of 2M env steps |
-    elapsed 0:01:05, ETA 0:07:35", from the counter criterion closest to its limit
-    (Tune stops at the first one reached; thresholds on returns have no share).
-    "elapsed 0:01:05" alone where no counter criterion is set."""
-    elapsed = float(result.get("time_total_s") or 0.0)
-    best = None
-    for key, label in PROGRESS_COUNTERS.items():
-        limit = (stop or {}).get(key)
-        if isinstance(limit, (int, float)) and not isinstance(limit, bool) and limit > 0:
-            share = min(float(result.get(key) or 0.0) / limit, 1.0)
-            if best is None or share > best[0]:
-                best = (share, limit, label)
-    if best is None:
-        return f"elapsed {_clock(elapsed)}"
-    share, limit, label = best
-    eta = f", ETA {_clock(elapsed * (1 - share) / share)}" if share > 0 else ""
-    return f"{100 * share:.1f}% of {_count(limit)} {label} | elapsed {_clock(elapsed)}{eta}"
-
-
-def iteration_line(result: Dict[str, Any], stop: Optional[Dict[str, Any]] = None) -> str:
-    """One human-readable line per training iteration (with the share of ``stop``
-    reached, the time elapsed and an ETA when the stop criteria are given)."""
-    from rllib_mappg.names import TEAM_RETURN_KEY
-
-    env = result.get("env_runners", {})
-    mappg = result.get("mappg", {})
-    maddpg = result.get("maddpg")
-    parts = [
-        f"iter {result.get('training_iteration', '?'):>4}",
-        f"env steps {int(result.get('num_env_steps_sampled_lifetime', 0)):>9}",
-    ]
-    if stop is not None:
-        parts.append(progress_text(result, stop))
-    parts += [
-        f"team return {_fmt(env.get(TEAM_RETURN_KEY)):>8}",
-        f"(sum over agents {_fmt(env.get('episode_return_mean'))})",
-        f"ep len {_fmt(env.get('episode_len_mean'), '.0f')}",
-    ]
-    if maddpg is not None:
-        critic = result.get("learners", {}).get("shared_critic", {})
-        parts += [
-            f"{_fmt(maddpg.get('env_steps_per_s'), '.0f')} steps/s",
-            f"sample {_fmt(maddpg.get('sample_time_s'), '.2f')}s",
-            f"updates {_fmt(maddpg.get('updates'), '.0f')} in "
-            f"{_fmt(maddpg.get('update_time_s'), '.2f')}s",
-            f"buffer {_fmt(maddpg.get('buffer_size'), '.0f')}",
-            f"critic_loss {_fmt(critic.get('critic_loss'), '.4f')} "
-            f"actor_loss {_fmt(critic.get('actor_loss'), '.4f')}",
-        ]
-        return " | ".join(parts)
-    parts += [
-        f"{_fmt(mappg.get('env_steps_per_s'), '.0f')} steps/s",
-        f"sample {_fmt(mappg.get('sample_time_s'), '.2f')}s",
-        f"policy {_fmt(mappg.get('policy_phase_time_s'), '.2f')}s",
-    ]
-    if mappg.get("aux_phase_ran"):
-        learners = result.get("learners", {})
-        value_losses = [m["aux_value_loss"] for m in learners.values()
-                        if isinstance(m, dict) and "aux_value_loss" in m]
-        kls = [m["aux_kl"] for m in learners.values() if isinstance(m, dict) and "aux_kl" in m]
-        critic = [m["aux_critic_loss"] for m in learners.values()
-                  if isinstance(m, dict) and "aux_critic_loss" in m]
-        parts.append(
-            f"aux {_fmt(mappg.get('aux_phase_time_s'), '.2f')}s "
-            f"md_beta {_fmt(mappg.get('md_beta'), '.3f')} "
-            f"aux_value_loss {_fmt(sum(value_losses) / max(len(value_losses), 1), '.4f')} "
-            f"aux_kl {_fmt(sum(kls) / max(len(kls), 1), '.2e')} "
-            f"aux_critic_loss {_fmt(critic[0] if critic else float('nan'), '.4f')}"
-        )
-    return " | ".join(parts)
-
-
-def _make_printer():
-    from ray.tune import Callback
-
-    class IterationPrinter(Callback):
-        """Prints ``iteration_line`` per result; with many trials, each line starts
-        with the trial's searched values (``[aux_interval=2 seed=0]``)."""
-
-        def __init__(self, many_trials: bool, stop: Optional[Dict[str, Any]] = None):
-            self.many_trials = many_trials
-            self.stop = stop
-
-        def on_trial_result(self, iteration, trials, trial, result, **info):
-            prefix = f"[{trial_label(trial)}] " if self.many_trials else ""
-            # A dict stop reaches each trial as its stopping_criterion (a reproduction's
-            # cells differ in budget); the run's own stop where Tune keeps none.
-            stop = getattr(trial, "stopping_criterion", None) or self.stop
-            print(prefix + iteration_line(result, stop), flush=True)
-
-        def on_trial_error(self, iteration, trials, trial, **info):
-            print(f"[{trial.trial_id}] trial failed: see {trial.local_path}/error.txt",
-                  file=sys.stderr, flush=True)
-
-    return IterationPrinter
-
-
-def trial_label(trial: Any) -> str:
-    """A trial's searched values, ``aux_interval=2 env_config.N=6``, or its id where
-    nothing was searched (repeated samples)."""
-    params = getattr(trial, "evaluated_params", None) or {}
-    values = " ".join(f"{key.replace('/', '.')}={value:g}" if isinstance(value, float)
-                      else f"{key.replace('/', '.')}={value}" for key, value in params.items())
-    return values or trial.trial_id
-
-
 def logger_callbacks(name: str, wandb_project: Optional[str] = None,
                      mlflow_uri: Optional[str] = None) -> List[Any]:
     """Tune's own Weights & Biases / MLflow loggers for the flags given (none by
@@ -261,7 +133,7 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
     _stop_on_sigterm()
     _check_trial_fits(algo_cls, exp)
     num_samples = int(exp.get("num_samples", 1))
-    printer = _make_printer()(
+    printer = make_printer()(
         many_trials=count_trials(dict(exp.get("config") or {})) * num_samples > 1, stop=stop,
     )
     run_config = tune.RunConfig(
@@ -479,7 +351,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         raise CLIError(str(e))
     root = Path(args.storage_path or f"./results/{args.profile}")
     try:
-        failed = run_studies(studies, root, printer=_make_printer()(many_trials=True),
+        failed = run_studies(studies, root, printer=make_printer()(many_trials=True),
                              on_ray_started=_stop_on_sigterm)
     except StudyInterrupted:
         print(f"rllib reproduce: interrupted; cells not yet started were left alone. Run "
