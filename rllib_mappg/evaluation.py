@@ -28,23 +28,23 @@ team return of an episode is one agent's return; it is computed as the sum of al
 agents' returns divided by the number of agents, exactly as
 ``TeamReturnCallback`` logs ``team_episode_return_mean`` during training.
 
-The CLI half (``add_evaluate_arguments``, ``cmd_evaluate``) backs ``rllib evaluate``.
+``rllib evaluate`` (``rllib_mappg/cli/evaluate.py``) runs this; videos: ``rllib_mappg/videos.py``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import os
 import pickle
-import sys
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
+from ray.rllib.algorithms.algorithm import Algorithm
+from ray.rllib.core import COMPONENT_LEARNER, COMPONENT_LEARNER_GROUP, COMPONENT_RL_MODULE
 
-from rllib_mappg.cli_common import CLIError, importable, parse_json_object
+from rllib_mappg.videos import check_video_path, headless_mujoco_gl, render_fps, write_video
 
 logger = logging.getLogger(__name__)
 
@@ -52,16 +52,13 @@ __all__ = [
     "load_checkpoint_config",
     "load_actor_modules",
     "evaluate_checkpoint",
-    "add_evaluate_arguments",
-    "cmd_evaluate",
 ]
 
-# RLlib's own names of an algorithm checkpoint's metadata and constructor files
-# (Algorithm.METADATA_FILE_NAME, Algorithm.CLASS_AND_CTOR_ARGS_FILE_NAME; a test holds
-# them equal), spelled out so that `rllib --help` need not import RLlib.
-_CHECKPOINT_JSON = "rllib_checkpoint.json"
-_CTOR_FILE = "class_and_ctor_args.pkl"
-_MODULES_SUBDIR = os.path.join("learner_group", "learner", "rl_module")
+# RLlib's names of an algorithm checkpoint's metadata and constructor files, and the
+# folder of the learner's RL modules inside it.
+_CHECKPOINT_JSON = Algorithm.METADATA_FILE_NAME
+_CTOR_FILE = Algorithm.CLASS_AND_CTOR_ARGS_FILE_NAME
+_MODULES_SUBDIR = os.path.join(COMPONENT_LEARNER_GROUP, COMPONENT_LEARNER, COMPONENT_RL_MODULE)
 
 
 # --------------------------------------------------------------------- loading
@@ -127,7 +124,7 @@ def _verify(p: Path, trust_unverified: bool) -> None:
         )
 
 
-def _read_checkpoint(path: Any, trust_unverified: bool = False) -> Tuple[Path, type, Any]:
+def read_checkpoint(path: Any, trust_unverified: bool = False) -> Tuple[Path, type, Any]:
     """(checkpoint dir, algorithm class, config) of a MAPPG/MAPPO/MADDPG checkpoint,
     verified against its manifest first (see ``checkpoint_manifest``)."""
     from rllib_mappg.maddpg import MADDPG
@@ -195,7 +192,7 @@ def load_checkpoint_config(path: Any, *, trust_unverified: bool = False):
             damaged (``CheckpointDamagedError``, naming it and the checkpoint to
             fall back to), or it has no manifest and ``trust_unverified`` is False.
     """
-    return _read_checkpoint(path, trust_unverified)[2]
+    return read_checkpoint(path, trust_unverified)[2]
 
 
 def _module_ids(p: Path) -> list[str]:
@@ -220,7 +217,7 @@ def load_actor_modules(path: Any, *, trust_unverified: bool = False) -> Dict[str
     rl_module/<module_id>)``, the learner's copy of the weights (the newest ones).
     Needs no Ray cluster. Raises like :func:`load_checkpoint_config`.
     """
-    return _load_modules(_read_checkpoint(path, trust_unverified)[0])
+    return _load_modules(read_checkpoint(path, trust_unverified)[0])
 
 
 def _load_modules(p: Path) -> Dict[str, Any]:
@@ -383,7 +380,7 @@ def evaluate_checkpoint(
     if env_config is not None and not isinstance(env_config, Mapping):
         raise ValueError(f"env_config must be a mapping, got {env_config!r}.")
 
-    p, algo_cls, config = _read_checkpoint(path, trust_unverified)
+    p, algo_cls, config = read_checkpoint(path, trust_unverified)
     if config.env is None:
         raise ValueError(f"The config stored in {p} names no env.")
     for attr in ("_env_to_module_connector", "_module_to_env_connector"):
@@ -393,10 +390,10 @@ def evaluate_checkpoint(
                 "observations to the modules and does not apply it.", attr.lstrip("_"))
     merged_env_config = dict(config.env_config or {})
     merged_env_config.update(env_config or {})
-    video_path = _check_video_path(video) if video is not None else None
+    video_path = check_video_path(video) if video is not None else None
     if video_path is not None:
         merged_env_config["render_mode"] = "rgb_array"
-        _headless_mujoco_gl(config.env)
+        headless_mujoco_gl(config.env)
     modules = _load_modules(p)
     mapping_fn = config.policy_mapping_fn
 
@@ -432,7 +429,7 @@ def evaluate_checkpoint(
         config.env, "__qualname__", repr(config.env))
     extra: Dict[str, Any] = {}
     if video_path is not None:
-        fps = video_fps or min(float(_render_fps(env)), 50.0)
+        fps = video_fps or min(float(render_fps(env)), 50.0)
         write_video(frames or [], video_path, fps)
         extra = {"video": str(video_path), "video_frames": len(frames or [])}
     return {
@@ -453,61 +450,6 @@ def evaluate_checkpoint(
 
 #: Video file types ``--video`` writes, and the module (and distribution) each needs
 #: beyond imageio.
-VIDEO_SUFFIXES = {".gif": ("PIL", "pillow"), ".mp4": ("imageio_ffmpeg", "imageio-ffmpeg")}
-
-
-def _check_video_path(video: Any) -> Path:
-    path = Path(os.path.abspath(os.path.expanduser(str(video))))
-    if path.suffix.lower() not in VIDEO_SUFFIXES:
-        raise ValueError(f"video {path}: give a .gif or .mp4 file name, got {path.suffix or 'none'!r}.")
-    if not path.parent.is_dir():
-        raise ValueError(f"video {path}: the directory {path.parent} does not exist.")
-    module, dist = VIDEO_SUFFIXES[path.suffix.lower()]
-    if not importable(module):
-        raise ValueError(f"Writing {path.suffix} videos needs {dist}: "
-                         "pip install 'rllib-mappg[video]'"
-                         + (", or write a .gif." if path.suffix.lower() == ".mp4" else "."))
-    return path
-
-
-def _headless_mujoco_gl(env: Any) -> None:
-    # MuJoCo's default GL backend (glfw) needs a display; its offscreen EGL backend
-    # runs headless (software Mesa included). Only where the user chose nothing.
-    if env == "mamujoco" and not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
-        os.environ["MUJOCO_GL"] = "egl"
-        os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-
-
-def _render_fps(env: Any) -> float:
-    for holder in (env, getattr(env, "par_env", None), getattr(getattr(env, "par_env", None), "unwrapped", None)):
-        fps = (getattr(holder, "metadata", None) or {}).get("render_fps")
-        if fps:
-            return float(fps)
-    return 10.0
-
-
-def write_video(frames: list, path: Path, fps: float) -> None:
-    """Writes uint8 RGB ``frames`` to ``path`` (.gif: looping, via pillow; .mp4: H.264
-    via imageio-ffmpeg), through a temporary file so that a failed write leaves
-    nothing half-written."""
-    import imageio.v3 as iio
-
-    if not frames:
-        raise ValueError("No frames to write: the env's render() returned nothing.")
-    if any(f is None for f in frames):
-        raise ValueError("The env's render() returned None: it was not built with "
-                         "render_mode='rgb_array' (an env that cannot render?).")
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-    try:
-        if path.suffix.lower() == ".gif":
-            iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
-        else:
-            iio.imwrite(tmp, np.stack(frames), extension=".mp4", fps=fps, plugin="FFMPEG")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def _run_episode(env, env_seed, agent_module, modules, actors, explore, config,
                  frames: Optional[list] = None, max_frames: int = 500):
     """One episode; returns (team return, length in env steps). With ``frames``, appends
@@ -566,147 +508,3 @@ def _run_episode(env, env_seed, agent_module, modules, actors, explore, config,
 
 
 # ------------------------------------------------------------------------- CLI
-def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
-    """Adds ``rllib evaluate``'s arguments; wire with ``set_defaults(func=cmd_evaluate)``."""
-    parser.add_argument("checkpoint", help="Algorithm checkpoint directory, e.g. "
-                        ".../<trial>/checkpoint_000000 (never written to)")
-    parser.add_argument("--episodes", type=int, default=10, metavar="N",
-                        help="Number of episodes (default 10)")
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--explore", dest="explore", action="store_true",
-                      help="Sample actions from the policy distribution")
-    mode.add_argument("--no-explore", dest="explore", action="store_false",
-                      help="Greedy (deterministic) actions (the default)")
-    parser.set_defaults(explore=False)
-    parser.add_argument("--env-config", metavar="JSON",
-                        help="JSON object merged over the checkpoint's env_config, e.g. "
-                        "'{\"max_cycles\": 50}'")
-    parser.add_argument("--output", metavar="FILE.json",
-                        help="Write the full results (per-episode returns and lengths) as JSON")
-    parser.add_argument("--force", action="store_true",
-                        help="Overwrite --output / --video if they exist")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="Episode i resets the env with seed + i (default 0)")
-    parser.add_argument("--video", metavar="FILE",
-                        help="Record the first episode to FILE (.gif, or .mp4 with the "
-                        "'video' extra); MaMuJoCo renders offscreen (MUJOCO_GL=egl by default "
-                        "without a display)")
-    parser.add_argument("--video-fps", type=float, metavar="FPS",
-                        help="Video frame rate (default: the env's, at most 50)")
-    parser.add_argument("--trust-unverified", action="store_true",
-                        help="Also load a checkpoint without rllib_mappg_manifest.json "
-                        "(RLlib's own or an older version's) or one whose files no longer "
-                        "match it: its pickles run code, so only one you trust")
-
-
-def _is_within(path: Path, root: Path) -> bool:
-    try:
-        path.relative_to(root)
-        return True
-    except ValueError:
-        return False
-
-
-def summary_lines(result: Mapping[str, Any]) -> list[str]:
-    """The human-readable summary ``rllib evaluate`` prints."""
-    mode = "explore (sampled actions)" if result["explore"] else "greedy"
-    r, n = result["team_return"], result["episode_length"]
-    return [
-        f"{result['algorithm']} checkpoint {result['checkpoint']}",
-        f"env {result['env']} {json.dumps(result['env_config'], sort_keys=True)}",
-        f"{result['episodes']} episodes, {mode}, seeds {result['seed']}.."
-        f"{result['seed'] + result['episodes'] - 1}",
-        f"team return     mean {r['mean']:10.3f}  std {r['std']:9.3f}  "
-        f"min {r['min']:10.3f}  max {r['max']:10.3f}",
-        f"episode length  mean {n['mean']:10.1f}  std {n['std']:9.1f}  "
-        f"min {n['min']:10.0f}  max {n['max']:10.0f}",
-    ]
-
-
-def _check_output_file(flag: str, value: Optional[str], ckpt: Path, force: bool,
-                       example: str) -> Optional[Path]:
-    """The absolute path a file-writing flag names, or CLIError: never inside the
-    checkpoint, never a directory, never over an existing file without --force."""
-    if not value:
-        return None
-    path = Path(os.path.abspath(os.path.expanduser(value)))
-    if _is_within(path, ckpt.resolve()) or _is_within(path, ckpt):
-        raise CLIError(
-            f"{flag} {path} lies inside the checkpoint directory {ckpt}; the "
-            "evaluator never writes there. Choose a path outside it."
-        )
-    if path.is_dir():
-        raise CLIError(f"{flag} {path} is a directory; give a file name such as {example}.")
-    if path.exists() and not force:
-        raise CLIError(
-            f"{flag} {path} already exists and was left unchanged; pass --force "
-            "to overwrite it, or choose another file."
-        )
-    if not path.parent.is_dir():
-        raise CLIError(f"{flag} {path}: the directory {path.parent} does not exist.")
-    return path
-
-
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    """``rllib evaluate``: prints a summary, writes JSON with ``--output``. Returns 0.
-
-    User errors raise ``rllib_mappg.cli_common.CLIError`` (exit status 2), before any
-    episode runs where possible. Never writes into the checkpoint directory; an
-    existing ``--output`` is kept unless ``--force`` is given.
-    """
-    env_config = parse_json_object(args.env_config, "--env-config", '{"max_cycles": 50}')
-    if args.episodes < 1:
-        raise CLIError(f"--episodes must be >= 1, got {args.episodes}.")
-    if args.seed < 0:
-        raise CLIError(f"--seed must be >= 0, got {args.seed}.")
-    trust = bool(getattr(args, "trust_unverified", False))
-    try:
-        ckpt = _read_checkpoint(args.checkpoint, trust)[0]
-    except (FileNotFoundError, ValueError) as e:
-        raise CLIError(str(e))
-
-    force = bool(getattr(args, "force", False))
-    output = _check_output_file("--output", args.output, ckpt, force, "eval.json")
-    video = _check_output_file("--video", getattr(args, "video", None), ckpt, force, "episode.gif")
-    if getattr(args, "video_fps", None) is not None and args.video_fps <= 0:
-        raise CLIError(f"--video-fps must be > 0, got {args.video_fps}.")
-
-    try:
-        result = evaluate_checkpoint(
-            ckpt, episodes=args.episodes, explore=args.explore,
-            env_config=env_config or None, seed=args.seed, trust_unverified=trust,
-            video=video, video_fps=getattr(args, "video_fps", None),
-        )
-    except (FileNotFoundError, ValueError) as e:
-        hint = ""
-        if env_config:
-            hint = (f" (--env-config {json.dumps(env_config)} was merged over the "
-                    "checkpoint's env_config: fix or drop it.)")
-        raise CLIError(f"{e}{hint}")
-
-    for line in summary_lines(result):
-        print(line, flush=True)
-    if video is not None:
-        print(f"Wrote {video} ({result['video_frames']} frames)", flush=True)
-    if output is not None:
-        tmp = output.with_name(f".{output.name}.tmp{os.getpid()}")
-        try:
-            tmp.write_text(json.dumps(result, indent=2) + "\n")
-            os.replace(tmp, output)
-        except OSError as e:
-            tmp.unlink(missing_ok=True)
-            raise CLIError(f"Cannot write --output {output}: {e.strerror or e}")
-        print(f"Wrote {output}", flush=True)
-    return 0
-
-
-if __name__ == "__main__":  # python -m rllib_mappg.evaluation CHECKPOINT ...
-    _parser = argparse.ArgumentParser(prog="python -m rllib_mappg.evaluation",
-                                      description="Evaluate a MAPPG/MAPPO/MADDPG checkpoint.")
-    add_evaluate_arguments(_parser)
-    _args = _parser.parse_args()
-    try:
-        sys.exit(cmd_evaluate(_args))
-    except CLIError as _e:
-        print(f"rllib evaluate: error: {_e}", file=sys.stderr)
-        sys.exit(2)

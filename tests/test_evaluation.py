@@ -16,10 +16,9 @@ import torch
 from rllib_mappg import MAPPGConfig
 from rllib_mappg.names import CRITIC_MODULE_ID, TEAM_RETURN_KEY
 from rllib_mappg.cli import CLIError
+from rllib_mappg.cli.evaluate import add_evaluate_arguments, cmd_evaluate
 from rllib_mappg.evaluation import (
     _Actor,
-    add_evaluate_arguments,
-    cmd_evaluate,
     evaluate_checkpoint,
     load_actor_modules,
     load_checkpoint_config,
@@ -500,15 +499,6 @@ def test_relative_checkpoint_paths_work(checkpoint, monkeypatch, capsys):
     monkeypatch.chdir(checkpoint.parent)
     code, out, err = run_cli(capsys, f"./{checkpoint.name}", "--episodes", "1")
     assert code == 0 and str(checkpoint) in out, err
-
-
-def test_checkpoint_file_names_are_rllibs():
-    from ray.rllib.algorithms.algorithm import Algorithm
-
-    from rllib_mappg import evaluation
-
-    assert evaluation._CHECKPOINT_JSON == Algorithm.METADATA_FILE_NAME
-    assert evaluation._CTOR_FILE == Algorithm.CLASS_AND_CTOR_ARGS_FILE_NAME
 
 
 # ------------------------------------------------------------------- videos

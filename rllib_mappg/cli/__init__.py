@@ -439,7 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(pip install 'rllib-mappg[mlflow]')")
     file_p.set_defaults(func=cmd_train_file)
 
-    from rllib_mappg.evaluation import add_evaluate_arguments, cmd_evaluate
+    from rllib_mappg.cli.evaluate import add_evaluate_arguments, cmd_evaluate
 
     evaluate = sub.add_parser("evaluate", help="Evaluate a checkpoint in one process.")
     add_evaluate_arguments(evaluate)
