@@ -80,6 +80,7 @@ MAPPG_RANGES = {
     "md_anneal_timesteps": Range("int", low=1),
     "aux_lr": Range("float", low=0, none_ok=True),
     "learner_thread_shards": Range("int", low=1, also=("auto",)),
+    "use_array_connectors": Range("bool"),
 }
 
 
@@ -140,6 +141,15 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
             shard of a module, and runs with several learners, take one pass. On
             2 cores Spread-8's policy phase took 2.75 s this way against 3.12 s in
             one pass (``torch/thread_shards.py``).
+        use_array_connectors (True): the learner connector's bootstrap-step,
+            zero-padding and GRU-state pieces are the package's array versions of
+            RLlib's (``rllib_mappg/connectors/``: the same train batch; on Spread-3
+            RLlib's bootstrap-step piece took ~0.07 s per iteration, a quarter of the
+            learner connector, its padding more than half, its state piece an
+            eighth); False: RLlib's own
+            ``AddOneTsToEpisodesAndTruncate``, ``AddTimeDimToBatchAndZeroPad`` and
+            ``AddStatesFromEpisodesToBatch``, e.g. to rule the package's pieces out
+            when something looks wrong.
 
     Auxiliary phase (paper IV.C):
         use_aux_phase (True): False gives plain MAPPO from the same code.
@@ -185,6 +195,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         self.train_batch_size_per_learner = 3200
         self.torch_threads_per_learner = "auto"
         self.learner_thread_shards = "auto"
+        self.use_array_connectors = True
         # Policy phase.
         self.lambda_ = 0.95
         self.bootstrap_time_limit = True
@@ -242,6 +253,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         use_lean_env_runner: bool = NotProvided,
         torch_threads_per_learner: Optional[Union[int, str]] = NotProvided,
         learner_thread_shards: Union[int, str] = NotProvided,
+        use_array_connectors: bool = NotProvided,
         **kwargs,
     ) -> "MAPPGConfig":
         """Sets MAPPG's training options (see the class docstring for each one)."""

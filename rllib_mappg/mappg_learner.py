@@ -8,6 +8,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 import tree
 
+from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate
 from ray.rllib.core.columns import Columns
 from ray.rllib.core.learner.learner import Learner
 from ray.rllib.evaluation.postprocessing import Postprocessing
@@ -81,10 +82,12 @@ class MAPPGLearner(Learner, abc.ABC):
             self._learner_connector is not None
             and self.config.add_default_connectors_to_learner_pipeline
         ):
+            arrays = self.config.use_array_connectors
             # As in PPOLearner: elongate episodes by one step so the bootstrap value
-            # comes out of the same critic pass (RLlib's piece, flags as arrays),
-            # and compute GAE last.
-            self._learner_connector.prepend(ArrayAddOneTs())
+            # comes out of the same critic pass (RLlib's piece, or the same with
+            # flags as arrays), and compute GAE last.
+            self._learner_connector.prepend(
+                ArrayAddOneTs() if arrays else AddOneTsToEpisodesAndTruncate())
             self._learner_connector.append(
                 CentralisedCriticGAE(
                     gamma=self.config.gamma,
@@ -96,11 +99,12 @@ class MAPPGLearner(Learner, abc.ABC):
             # order of RLlib's episode iteration (CentralisedCriticGAE reads the
             # rows back in that order).
             insert_agent_order(self._learner_connector)
-            # RLlib's padding piece with array copies (the same batch, a fraction of
-            # the time).
-            use_array_zero_pad(self._learner_connector)
-            # And RLlib's GRU-state piece with array slices (the same states).
-            use_array_add_states(self._learner_connector)
+            if arrays:
+                # RLlib's padding piece with array copies (the same batch, a fraction
+                # of the time), and its GRU-state piece with array slices (the same
+                # states).
+                use_array_zero_pad(self._learner_connector)
+                use_array_add_states(self._learner_connector)
 
     @classmethod
     @override(Learner)

@@ -40,6 +40,32 @@ def changed(before, after):
     return any(not np.array_equal(before[k], after[k]) for k in before)
 
 
+
+@pytest.mark.parametrize("share_policy", [True, False])
+def test_array_connectors_train_exactly_as_rllibs_own_pieces(share_policy):
+    # 45 env steps per env and iteration: episode chunks end mid-episode too.
+    runs = {}
+    for arrays in (True, False):
+        algo = tiny(train_batch_size_per_learner=90, share_policy=share_policy,
+                    use_array_connectors=arrays).build_algo()
+        try:
+            pieces = {type(c).__name__ for c in algo.learner_group._learner._learner_connector.connectors}
+            ours = {"ArrayAddOneTs", "ArrayZeroPad", "ArrayAddStates"}
+            rllibs = {"AddOneTsToEpisodesAndTruncate", "AddTimeDimToBatchAndZeroPad",
+                      "AddStatesFromEpisodesToBatch"}
+            assert (ours if arrays else rllibs) <= pieces and not (rllibs if arrays else ours) & pieces
+            losses = [{mid: v.get("total_loss") for mid, v in algo.train()["learners"].items()
+                       if isinstance(v, dict)} for _ in range(2)]
+            runs[arrays] = losses, {mid: params(algo, mid) for mid in algo.learner_group.get_state(
+                components="learner/rl_module")["learner"]["rl_module"]}
+        finally:
+            algo.stop()
+    (losses_a, weights_a), (losses_r, weights_r) = runs[True], runs[False]
+    assert losses_a == losses_r
+    assert weights_a.keys() == weights_r.keys()
+    for mid in weights_a:
+        assert not changed(weights_a[mid], weights_r[mid]), mid
+
 def test_aux_phase_runs_every_k_iterations_with_metrics():
     algo = tiny(aux_interval=2).build_algo()
     try:
