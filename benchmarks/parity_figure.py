@@ -13,7 +13,7 @@ means at those points.
 ``--take MAPPG=results/parity/study_aux2`` draws that algorithm's curve from another
 results root (a later study of one algorithm beside the first root's others).
 ``--official-csv results/parity/official_log1/spread3_team_return_by_update.csv`` (written
-by ``results/parity/official_scores.py``) draws the official code's every-update curve
+by ``analysis/official_scores.py``) draws the official code's every-update curve
 (mean over its seeds, band: min to max) and tables its 9-update means instead of the
 single logged updates below. ``--task walker2d_2x3 --peer-label "HARL MAPPO"
 --official-csv results/mamujoco/harl_here/walker2d_team_return_by_update.csv`` does the

@@ -1,7 +1,7 @@
 """MAPPO on Spread-3 without the time feature in the state (time_in_state false; the
 recurrent critic keeps its GRU), against the recurrent-critic study's MAPPO, same seeds.
 
-Usage (repository root): python results/parity/notime/summary.py
+Usage (repository root): python analysis/parity_notime_summary.py
 Reads results/parity/notime/s<seed>/**/result.json and the study's trials of the same
 seeds; prints the 9-iteration means around 100k..1M and each seed's last-10 score.
 """
@@ -16,7 +16,7 @@ from scipy import stats as sps
 from rllib_mappg.experiments.report import collect, read_trial
 from rllib_mappg.experiments.stats import last_k_mean
 
-ROOT = Path(__file__).resolve().parents[3]
+ROOT = Path(__file__).resolve().parents[1]
 POINTS = (100_000, 250_000, 500_000, 750_000, 1_000_000)
 
 

@@ -1,13 +1,14 @@
 """1 learner vs 2 learners, MAPPG Spread-3, seed 0, 300k env steps (commands in cmd_nl*.txt).
 
-Usage (repository root): python results/multi_learner/compare.py
+Usage (repository root): python analysis/multi_learner_compare.py
 """
 
 import csv
 import statistics
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+# The data: results/multi_learner/ of the repository.
+HERE = Path(__file__).resolve().parent.parent / "results" / "multi_learner"
 KEY = "env_runners/team_episode_return_mean"
 
 

@@ -1,6 +1,6 @@
 """Prints the single-seed ablation table of results/parity/abl_*_s1 (training team return).
 
-    python results/parity/ablation_table.py
+    python analysis/parity_ablation_table.py
 """
 import glob
 import json
@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
+# The data: results/parity/ of the repository.
+HERE = Path(__file__).resolve().parent.parent / "results" / "parity"
 RUNS = {
     "abl_base_s1": "old defaults (ReLU, no LayerNorm, PyTorch init, 3 layers before the GRU, Adam eps 1e-8, bootstrap at the time limit)",
     "abl_timeterm_s1": "old defaults + time limit terminal + time in the critic's state",

@@ -3,7 +3,7 @@ early on Spread-3): MAPPG variants at 100k and 250k env steps beside MAPPG and M
 the recurrent-critic study with the same seeds (training team return, mean of the 9
 iterations around each point).
 
-    python results/parity/aux_ablation_table.py
+    python analysis/parity_aux_ablation_table.py
 """
 import glob
 import json
@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
+# The data: results/parity/ of the repository.
+HERE = Path(__file__).resolve().parent.parent / "results" / "parity"
 STUDY = HERE / "study_rcritic" / "parity_mpe" / "spread_3"
 VARIANTS = {
     "nv": "no extra critic epochs (aux_critic_epochs 0: NV)",

@@ -2,10 +2,10 @@
 studies, the 9-iteration means around given env steps, and Welch's test between two.
 
 Usage (repository root):
-    python results/parity/seed_scores.py results/parity/study_sepadam:MAPPG results/parity/study_rcritic:MAPPO
-    python results/parity/seed_scores.py --at 100000 250000 500000 \
+    python analysis/seed_scores.py results/parity/study_sepadam:MAPPG results/parity/study_rcritic:MAPPO
+    python analysis/seed_scores.py --at 100000 250000 500000 \
         results/maddpg/walker_parity:MADDPG:walker2d_2x3 results/parity/study:MAPPO:walker2d_2x3
-    python results/parity/seed_scores.py --csv results/parity/aux2/spread3_team_return_by_iteration.csv \
+    python analysis/seed_scores.py --csv results/parity/aux2/spread3_team_return_by_iteration.csv \
         results/parity/study_aux2:MAPPG
 Each argument is <study root>:<algorithm>[:<task>] (task default spread_3); finished
 trials only. --csv FILE (first, before --at) also writes the first study's

@@ -1,8 +1,10 @@
 """The issue-12 rerun (seed 0, parity profile) against the studies' seed 0, iteration by iteration.
 
-Usage (from results/parity): python rerun_issue12/compare.py
+Usage: python analysis/parity_rerun_compare.py
 """
-import csv, glob, sys
+import csv, glob, os, sys
+
+os.chdir(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "parity"))
 pairs = {"MAPPO": ("study_rcritic/parity_mpe/spread_3/MAPPO/*seed=0*/progress.csv", "rerun_issue12/MAPPO/*/spread_3/MAPPO/*/progress.csv"),
          "MAPPG": ("study_sepadam/*/spread_3/MAPPG/*seed=0*/progress.csv", "rerun_issue12/MAPPG/*/spread_3/MAPPG/*/progress.csv")}
 for algo, (old, new) in pairs.items():

@@ -1,6 +1,6 @@
 """Per-iteration CSV and summary of the MADDPG Spread-3 300k runs (results/maddpg/spread3_300k_s*).
 
-Usage: python results/maddpg/summarise.py   (from the repository root)
+Usage: python analysis/maddpg_summary.py   (from the repository root)
 Writes results/maddpg/spread3_300k_s<seed>.csv for every run directory it finds and
 prints first/last-10 means and the 9-iteration means around 100k..300k env steps.
 """
@@ -11,7 +11,8 @@ import json
 import os
 import statistics
 
-HERE = os.path.dirname(os.path.abspath(__file__))
+# The data: results/maddpg/ of the repository.
+HERE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "maddpg")
 POINTS = (100_000, 150_000, 200_000, 250_000, 300_000)
 
 

@@ -14,7 +14,7 @@ score ``rllib report`` gives this package's runs), then Welch's test against a s
 of this package.
 
 Usage (repository root):
-    python results/parity/official_scores.py results/parity/official_log1/seed_*.log \
+    python analysis/official_scores.py results/parity/official_log1/seed_*.log \
         --csv results/parity/official_log1/spread3_team_return_by_update.csv \
         --against results/parity/study_rcritic:MAPPO
 """
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
     parser.add_argument("--eval-csv", type=Path,
                         help="write the logs' evaluation returns here (env_steps, run, return)")
     parser.add_argument("--against", help="<study root>:<algorithm>[:<task>] of this package "
-                                          "(results/parity/seed_scores.py's form) for Welch's test")
+                                          "(analysis/seed_scores.py's form) for Welch's test")
     args = parser.parse_args(argv)
     runs: Dict[str, Tuple[List[int], List[float]]] = {p.stem: read_log(p) for p in args.logs}
     lengths = {len(s) for s, _ in runs.values()}

@@ -1,7 +1,7 @@
 """The Spread-3 MAPPO parity run (seed 1, mpe2 backend) against the same run with the
 numpy MPE backend: per-iteration team return and sampling time.
 
-Usage (repository root): python results/numpy_mpe/compare.py
+Usage (repository root): python analysis/numpy_mpe_compare.py
 Reads results/parity/study_rcritic/.../MAPPO/*seed=1_*/result.json (mpe2) and
 results/parity/numpy_mpe_s1/**/result.json (numpy); writes
 results/numpy_mpe/team_return_by_iteration.csv and prints the summary.
@@ -13,7 +13,7 @@ import json
 import os
 import statistics
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MPE2 = glob.glob(os.path.join(ROOT, "results/parity/study_rcritic/parity_mpe/spread_3/MAPPO/*seed=1_*/result.json"))
 NUMPY = glob.glob(os.path.join(ROOT, "results/parity/numpy_mpe_s1/**/result.json"), recursive=True)
 
@@ -37,7 +37,7 @@ def main():
     (mpe2_path,), (numpy_path,) = MPE2, NUMPY
     a, b = load(mpe2_path), load(numpy_path)
     n = min(len(a), len(b))
-    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "team_return_by_iteration.csv")
+    out = os.path.join(ROOT, "results", "numpy_mpe", "team_return_by_iteration.csv")
     with open(out, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["iteration", "env_steps", "team_return_mpe2", "team_return_numpy",
