@@ -117,8 +117,8 @@ def plain_aux_phase(learner, buffer, optims, kl_coeff: float) -> float:
     from ray.rllib.core.columns import Columns
 
     from rllib_mappg.names import CRITIC_MODULE_ID
-    from rllib_mappg.torch.aux_phase import aux_policy_loss
-    from rllib_mappg.torch.losses import critic_error_sum
+    from rllib_mappg.algorithms.mappg.torch.aux_phase import aux_policy_loss
+    from rllib_mappg.algorithms.mappg.torch.losses import critic_error_sum
 
     cfg = learner.config
     critic = learner.module[CRITIC_MODULE_ID].unwrapped()

@@ -127,8 +127,8 @@ def _verify(p: Path, trust_unverified: bool) -> None:
 def read_checkpoint(path: Any, trust_unverified: bool = False) -> Tuple[Path, type, Any]:
     """(checkpoint dir, algorithm class, config) of a MAPPG/MAPPO/MADDPG checkpoint,
     verified against its manifest first (see ``checkpoint_manifest``)."""
-    from rllib_mappg.maddpg import MADDPG
-    from rllib_mappg.mappg import MAPPG
+    from rllib_mappg.algorithms.maddpg.maddpg import MADDPG
+    from rllib_mappg.algorithms.mappg.mappg import MAPPG
 
     p = _checkpoint_dir(path)
     if not p.is_dir():
@@ -244,7 +244,7 @@ def _build_env(env: Any, env_config: Dict[str, Any]):
     if isinstance(env, str) and env in ENV_CREATORS:
         return make_env(env, env_config)
     # Another registered env name (register_env) or an env class.
-    from rllib_mappg.mappg import make_env_instance
+    from rllib_mappg.algorithms.mappg.mappg import make_env_instance
 
     return make_env_instance(env, env_config)
 

@@ -468,11 +468,11 @@ def own_option_names(config_cls: Any, ranges: Mapping[str, Any]) -> set:
 
 
 def _model_section() -> List[str]:
-    from rllib_mappg.torch import maddpg_torch_rl_module as maddpg_mod
-    from rllib_mappg.torch import model_config as mc
-    from rllib_mappg.torch.centralised_critic_torch_rl_module import CentralisedCriticTorchRLModule
-    from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
-    from rllib_mappg.maddpg import MADDPGConfig
+    from rllib_mappg.algorithms.maddpg.torch import maddpg_torch_rl_module as maddpg_mod
+    from rllib_mappg.algorithms.mappg.torch import model_config as mc
+    from rllib_mappg.algorithms.mappg.torch.centralised_critic_torch_rl_module import CentralisedCriticTorchRLModule
+    from rllib_mappg.algorithms.mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
+    from rllib_mappg.algorithms.maddpg.maddpg import MADDPGConfig
 
     mappg_keys = list(dict.fromkeys([*mc.ACTOR_DEFAULTS, *mc.CRITIC_DEFAULTS]))
     maddpg_keys = list(maddpg_mod.MADDPG_MODEL_DEFAULTS)
@@ -542,7 +542,8 @@ def _env_section() -> List[str]:
 
 def render() -> str:
     """The text of docs/options.md."""
-    from rllib_mappg import maddpg, mappg
+    from rllib_mappg.algorithms.maddpg import maddpg
+    from rllib_mappg.algorithms.mappg import mappg
     from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
 
     mappg_spec = _AlgoSpec(

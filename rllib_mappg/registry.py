@@ -11,9 +11,9 @@ from typing import Dict, Tuple
 
 #: Trainable name (``run:`` in YAML files, Tune's registry) -> (module, class name).
 ALGORITHMS: Dict[str, Tuple[str, str]] = {
-    "MAPPG": ("rllib_mappg.mappg", "MAPPG"),
-    "MAPPO": ("rllib_mappg.mappg", "MAPPO"),
-    "MADDPG": ("rllib_mappg.maddpg", "MADDPG"),
+    "MAPPG": ("rllib_mappg.algorithms.mappg.mappg", "MAPPG"),
+    "MAPPO": ("rllib_mappg.algorithms.mappg.mappg", "MAPPO"),
+    "MADDPG": ("rllib_mappg.algorithms.maddpg.maddpg", "MADDPG"),
 }
 
 

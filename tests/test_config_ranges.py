@@ -44,8 +44,8 @@ def test_options_the_config_lacks_are_skipped():
 
 def test_defaults_of_every_config_are_in_range():
     from rllib_mappg import MADDPGConfig, MAPPGConfig, MAPPOConfig
-    from rllib_mappg.maddpg import MADDPG_RANGES
-    from rllib_mappg.mappg import MAPPG_RANGES
+    from rllib_mappg.algorithms.maddpg.maddpg import MADDPG_RANGES
+    from rllib_mappg.algorithms.mappg.mappg import MAPPG_RANGES
 
     for cfg, own in ((MAPPGConfig(), MAPPG_RANGES), (MAPPOConfig(), MAPPG_RANGES),
                      (MADDPGConfig(), MADDPG_RANGES)):

@@ -33,11 +33,11 @@ def test_options_page_is_generated_from_the_config_classes(options_md):
 
 def test_every_option_of_the_package_is_on_the_options_page(options_md):
     from rllib_mappg.envs import mamujoco, mpe
-    from rllib_mappg.maddpg import MADDPG_RANGES, MADDPGConfig
-    from rllib_mappg.mappg import MAPPG_RANGES, MAPPGConfig
+    from rllib_mappg.algorithms.maddpg.maddpg import MADDPG_RANGES, MADDPGConfig
+    from rllib_mappg.algorithms.mappg.mappg import MAPPG_RANGES, MAPPGConfig
     from rllib_mappg.options_reference import NOT_DOCUMENTED, own_option_names
-    from rllib_mappg.torch.maddpg_torch_rl_module import MADDPG_MODEL_DEFAULTS
-    from rllib_mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS
+    from rllib_mappg.algorithms.maddpg.torch.maddpg_torch_rl_module import MADDPG_MODEL_DEFAULTS
+    from rllib_mappg.algorithms.mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS
 
     options = own_option_names(MAPPGConfig, MAPPG_RANGES) | own_option_names(MADDPGConfig, MADDPG_RANGES)
     assert {"aux_interval", "md_t_end", "aux_optimizer", "tau", "replay_buffer_capacity"} <= options

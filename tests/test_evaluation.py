@@ -23,8 +23,8 @@ from rllib_mappg.evaluation import (
     load_actor_modules,
     load_checkpoint_config,
 )
-from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
-from tests.test_mappg import params, tiny
+from rllib_mappg.algorithms.mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
+from tests.algorithms.mappg.test_mappg import params, tiny
 
 ROOT = Path(__file__).resolve().parents[1]
 EVALUATION_DOC = (ROOT / "docs" / "evaluation.md").read_text()

@@ -79,10 +79,36 @@ def test_cycle_finder_sees_a_circle_through_three_modules():
 
 def test_the_package_has_no_import_circle():
     graph = import_graph()
-    assert "rllib_mappg.mappg" in graph and graph["rllib_mappg.mappg"]
+    assert "rllib_mappg.algorithms.mappg.mappg" in graph and graph["rllib_mappg.algorithms.mappg.mappg"]
     assert cycles(graph) == [], "modules that import each other (move the shared names to rllib_mappg/names.py)"
 
 
 def test_names_module_is_a_leaf():
     tree = ast.parse((PACKAGE / "names.py").read_text())
     assert not [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
+
+
+def test_moved_modules_keep_their_old_paths_for_older_checkpoints():
+    import importlib
+    import pickle
+
+    moved = {
+        "rllib_mappg.mappg": "rllib_mappg.algorithms.mappg.mappg",
+        "rllib_mappg.mappg_learner": "rllib_mappg.algorithms.mappg.mappg_learner",
+        "rllib_mappg.maddpg": "rllib_mappg.algorithms.maddpg.maddpg",
+        "rllib_mappg.torch.mappg_torch_learner": "rllib_mappg.algorithms.mappg.torch.mappg_torch_learner",
+        "rllib_mappg.torch.mappg_torch_rl_module": "rllib_mappg.algorithms.mappg.torch.mappg_torch_rl_module",
+        "rllib_mappg.torch.centralised_critic_torch_rl_module":
+            "rllib_mappg.algorithms.mappg.torch.centralised_critic_torch_rl_module",
+        "rllib_mappg.torch.model_config": "rllib_mappg.algorithms.mappg.torch.model_config",
+        "rllib_mappg.torch.maddpg_torch_learner": "rllib_mappg.algorithms.maddpg.torch.maddpg_torch_learner",
+        "rllib_mappg.torch.maddpg_torch_rl_module":
+            "rllib_mappg.algorithms.maddpg.torch.maddpg_torch_rl_module",
+    }
+    for old, new in moved.items():
+        assert importlib.import_module(old) is importlib.import_module(new), old
+    # What an older checkpoint's pickle holds: classes named by their old module.
+    new_mappg = importlib.import_module("rllib_mappg.algorithms.mappg.mappg")
+    assert pickle.loads(b"crllib_mappg.mappg\nMAPPGConfig\n.") is new_mappg.MAPPGConfig
+    actor = pickle.loads(b"crllib_mappg.torch.mappg_torch_rl_module\nMAPPGActorTorchRLModule\n.")
+    assert actor.__module__ == "rllib_mappg.algorithms.mappg.torch.mappg_torch_rl_module"

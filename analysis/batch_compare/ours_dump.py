@@ -22,7 +22,7 @@ import torch
 import tree
 
 from bench_common import tuned_mappg_config
-from rllib_mappg.mappg import CRITIC_MODULE_ID
+from rllib_mappg.algorithms.mappg.mappg import CRITIC_MODULE_ID
 
 WARM = int(os.environ.get("WARM", 3))
 SEED = int(os.environ.get("SEED", 0))

@@ -15,7 +15,7 @@ from ray.rllib.utils.postprocessing.episodes import add_one_ts_to_episodes_and_t
 from rllib_mappg.connectors.add_one_ts import elongate_by_one_ts
 from rllib_mappg.connectors.add_states import ArrayAddStates
 from tests.connectors.test_zero_pad import assert_identical
-from tests.test_mappg import tiny
+from tests.algorithms.mappg.test_mappg import tiny
 
 
 def buffers(sa):

@@ -15,7 +15,7 @@ from ray.rllib.evaluation.postprocessing import Postprocessing
 
 from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
 from rllib_mappg.names import CRITIC_MODULE_ID, CRITIC_ROWS
-from tests.test_mappg import tiny
+from tests.algorithms.mappg.test_mappg import tiny
 
 GAMMA, LAMBDA = 0.9, 0.8
 

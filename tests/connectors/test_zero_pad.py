@@ -23,7 +23,7 @@ from ray.rllib.utils.spaces.space_utils import BatchedNdArray
 from rllib_mappg.connectors.add_one_ts import ArrayAddOneTs
 from rllib_mappg.connectors.add_states import ArrayAddStates
 from rllib_mappg.connectors.zero_pad import ArrayZeroPad, mask_and_seq_lens
-from tests.test_mappg import tiny
+from tests.algorithms.mappg.test_mappg import tiny
 
 
 def assert_identical(a, b, path="batch"):

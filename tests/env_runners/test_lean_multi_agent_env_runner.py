@@ -22,7 +22,7 @@ from ray.tune.registry import register_env
 from rllib_mappg.callbacks import TeamReturnCallback
 from rllib_mappg.names import TEAM_RETURN_KEY
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
-from tests.test_mappg import tiny
+from tests.algorithms.mappg.test_mappg import tiny
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 WALKER = {"scenario": "Walker2d", "agent_conf": "2x3", "max_episode_steps": 40}

@@ -10,7 +10,7 @@ import pytest
 
 from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
 from rllib_mappg.env_runners.seeding import SubEnvSeeder
-from tests.test_mappg import tiny
+from tests.algorithms.mappg.test_mappg import tiny
 
 WALKER = {"scenario": "Walker2d", "agent_conf": "2x3", "max_episode_steps": 30}
 

@@ -233,7 +233,7 @@ def test_runner_samples_the_same_episodes_with_either_backend(runner):
     for the same seed, weights and torch RNG."""
     from rllib_mappg.env_runners import LeanMultiAgentEnvRunner, SeededMultiAgentEnvRunner
     from tests.env_runners.test_lean_multi_agent_env_runner import assert_same_episodes
-    from tests.test_mappg import tiny
+    from tests.algorithms.mappg.test_mappg import tiny
 
     cls = LeanMultiAgentEnvRunner if runner == "lean" else SeededMultiAgentEnvRunner
     episodes, returns = {}, {}
@@ -266,7 +266,7 @@ def test_runner_samples_the_same_episodes_with_either_backend(runner):
 def test_training_iterations_are_the_same_with_either_backend():
     """Two MAPPG iterations (one with an aux phase), remote runner: same team returns,
     episode counts and learned weights with the numpy backend as with mpe2."""
-    from tests.test_mappg import params, tiny
+    from tests.algorithms.mappg.test_mappg import params, tiny
 
     out = {}
     for backend in ("mpe2", "numpy"):

@@ -59,7 +59,7 @@ def test_bad_capacity_and_empty_sampling():
 
 
 def test_episodes_become_aligned_joint_rows():
-    from tests.test_maddpg import tiny
+    from tests.algorithms.maddpg.test_maddpg import tiny
 
     algo = tiny().build_algo()
     try:

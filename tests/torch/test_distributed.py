@@ -141,7 +141,7 @@ def test_two_learners_on_halves_match_one_learner_on_all(critic_gru_hidden):
         assert_close(after_aux_two, after_aux_one)
 
         # The aux-phase figures a 2-learner run logs equal the 1-learner ones.
-        from rllib_mappg.mappg import merge_aux_phase_results
+        from rllib_mappg.algorithms.mappg.mappg import merge_aux_phase_results
         m1 = merge_aux_phase_results([r.get() for r in aux_one])
         m2 = merge_aux_phase_results([r.get() for r in aux_two])
         assert m1.keys() == m2.keys()

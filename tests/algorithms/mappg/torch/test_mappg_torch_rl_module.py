@@ -7,12 +7,12 @@ import torch
 
 from ray.rllib.core.columns import Columns
 
-from rllib_mappg.torch.centralised_critic_torch_rl_module import (
+from rllib_mappg.algorithms.mappg.torch.centralised_critic_torch_rl_module import (
     CentralisedCriticTorchRLModule,
     ValueNorm,
 )
 from rllib_mappg.names import AUX_VALUES
-from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
+from rllib_mappg.algorithms.mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
 
 OBS_DIM, STATE_DIM, B, T = 5, 9, 4, 3
 
@@ -234,7 +234,7 @@ def test_recurrent_critic_values_depend_on_state_history():
 @pytest.mark.parametrize("key", ["gru_hidden", "critic_gru_hidden"])
 @pytest.mark.parametrize("bad", [-1, 2.5, True, "64"])
 def test_gru_widths_are_validated(key, bad):
-    from rllib_mappg.torch.model_config import check_model_config
+    from rllib_mappg.algorithms.mappg.torch.model_config import check_model_config
 
     with pytest.raises(ValueError, match=rf"model_config\['{key}'\] must be an int >= 0"):
         check_model_config({key: bad})
@@ -319,7 +319,7 @@ def test_sigmoid_std_starts_at_log_std_init_and_stays_below_its_bound():
     ({"std_sigmoid_max": 0.3, "log_std_init": -1.0}, "initial std of 0.368, not below std_sigmoid_max"),
 ])
 def test_std_sigmoid_max_is_validated(model_config, match):
-    from rllib_mappg.torch.model_config import check_model_config
+    from rllib_mappg.algorithms.mappg.torch.model_config import check_model_config
 
     with pytest.raises(ValueError, match=match):
         check_model_config(model_config)

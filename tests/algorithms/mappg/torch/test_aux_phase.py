@@ -11,9 +11,9 @@ import torch
 from ray.rllib.core.columns import Columns
 from ray.rllib.evaluation.postprocessing import Postprocessing
 
-from rllib_mappg.torch.centralised_critic_torch_rl_module import ValueNorm
-from rllib_mappg.torch.aux_phase import aux_policy_loss
-from rllib_mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
+from rllib_mappg.algorithms.mappg.torch.centralised_critic_torch_rl_module import ValueNorm
+from rllib_mappg.algorithms.mappg.torch.aux_phase import aux_policy_loss
+from rllib_mappg.algorithms.mappg.torch.mappg_torch_rl_module import MAPPGActorTorchRLModule
 
 OBS_DIM, STATE_DIM = 3, 4
 MASK = torch.tensor([[True, True, False], [True, False, False]])

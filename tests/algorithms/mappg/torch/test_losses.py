@@ -2,7 +2,7 @@
 
 import torch
 
-from rllib_mappg.torch.losses import masked_mean, value_error_loss
+from rllib_mappg.algorithms.mappg.torch.losses import masked_mean, value_error_loss
 
 
 def test_masked_mean_of_all_masked_batch_is_zero_not_nan():

@@ -35,7 +35,7 @@ from ray.rllib.utils.metrics import ALL_MODULES
 
 from rllib_mappg.names import AUX_VALUES, CRITIC_MODULE_ID
 from rllib_mappg.torch import distributed
-from rllib_mappg.torch.losses import critic_error_sum, critic_loss_mask, mask_count, masked_mean
+from rllib_mappg.algorithms.mappg.torch.losses import critic_error_sum, critic_loss_mask, mask_count, masked_mean
 
 #: Aux-phase minibatch column: pi_theta_k's action distribution inputs of each row.
 OLD_DIST_INPUTS = "mappg_old_dist_inputs"

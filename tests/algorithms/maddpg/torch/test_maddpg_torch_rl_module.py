@@ -9,7 +9,7 @@ import torch
 
 from ray.rllib.core.columns import Columns
 
-from rllib_mappg.torch.maddpg_torch_rl_module import MADDPGActorTorchRLModule
+from rllib_mappg.algorithms.maddpg.torch.maddpg_torch_rl_module import MADDPGActorTorchRLModule
 
 OBS, STATE = 4, 7
 
