@@ -14,12 +14,11 @@ point kernels differ across CPUs and library versions.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import platform
 import sys
-from typing import Any, Dict, List
+from typing import Any, Dict
 
 # Before torch/ray load: one torch thread, so thread scheduling cannot reorder
 # floating-point reductions; a fresh local Ray instance, not a running cluster.
@@ -27,6 +26,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("RAY_ADDRESS", "local")
 
 import numpy as np  # noqa: E402
+
+from tests.repro_digest import loss_figures, weight_digests  # noqa: E402
 
 ITERATIONS = 5
 _MPE_SMALL = {"num_env_runners": 0, "num_envs_per_env_runner": 2}
@@ -67,15 +68,6 @@ CASES: Dict[str, Dict[str, Any]] = {
 }
 
 
-def _sha(arrays: List[np.ndarray], names: Any = ()) -> str:
-    h = hashlib.sha256(repr(list(names)).encode())
-    for a in arrays:
-        a = np.ascontiguousarray(a)
-        h.update(str((a.dtype, a.shape)).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
 def machine() -> Dict[str, str]:
     """What decides the floating-point bits besides the code."""
     import torch
@@ -107,23 +99,9 @@ def _config(case: str):
 def run(case: str) -> Dict[str, Any]:
     """Trains ``case`` for ITERATIONS and returns its digest (JSON-serialisable)."""
     algo = _config(case).build_algo()
-    losses: List[Dict[str, Dict[str, str]]] = []
     try:
-        for _ in range(ITERATIONS):
-            result = algo.train()
-            losses.append({
-                # repr: exact, and NaN (an aux figure of a no-aux iteration) equals itself.
-                str(mid): {k: repr(float(v)) for k, v in sorted(values.items())
-                           if "loss" in k and np.isscalar(v)}
-                for mid, values in sorted(result["learners"].items(), key=lambda kv: str(kv[0]))
-                if isinstance(values, dict)
-            })
-        modules = algo.learner_group.get_state(components="learner/rl_module")
-        modules = modules["learner"]["rl_module"]
-        weights = {
-            str(mid): _sha([np.asarray(params[k]) for k in sorted(params)], sorted(params))
-            for mid, params in sorted(modules.items(), key=lambda kv: str(kv[0]))
-        }
+        losses = [loss_figures(algo.train()) for _ in range(ITERATIONS)]
+        weights = weight_digests(algo)
     finally:
         algo.stop()
     return {"weights": weights, "losses": losses}

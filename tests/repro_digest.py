@@ -63,6 +63,26 @@ def _episode_actions(episodes) -> Dict[str, List[List[float]]]:
     return out
 
 
+def loss_figures(result: Dict[str, Any]) -> Dict[str, Dict[str, str]]:
+    """Every module's loss figures of one training result, exactly (``repr``: NaN, an
+    aux figure of a no-aux iteration, equals itself)."""
+    return {
+        str(mid): {k: repr(float(v)) for k, v in sorted(values.items())
+                   if "loss" in k and np.isscalar(v)}
+        for mid, values in sorted(result["learners"].items(), key=lambda kv: str(kv[0]))
+        if isinstance(values, dict)
+    }
+
+
+def weight_digests(algo) -> Dict[str, str]:
+    """A SHA-256 of each learner module's weights."""
+    modules = algo.learner_group.get_state(components="learner/rl_module")["learner"]["rl_module"]
+    return {
+        str(mid): _sha([np.asarray(params[k]) for k in sorted(params)], sorted(params))
+        for mid, params in sorted(modules.items(), key=lambda kv: str(kv[0]))
+    }
+
+
 def run(case: str, iterations: int = 3) -> Dict[str, Any]:
     """Trains ``case`` for ``iterations`` and returns its digest (JSON-serialisable)."""
     spec = dict(CASES[case])
@@ -87,22 +107,9 @@ def run(case: str, iterations: int = 3) -> Dict[str, Any]:
         return episodes
 
     runner.sample = recording_sample
-    losses: List[Dict[str, Dict[str, str]]] = []
     try:
-        for _ in range(iterations):
-            result = algo.train()
-            losses.append({
-                # repr: exact, and NaN (an aux figure of a no-aux iteration) equals itself.
-                str(mid): {k: repr(float(v)) for k, v in sorted(values.items()) if "loss" in k}
-                for mid, values in sorted(result["learners"].items(), key=lambda kv: str(kv[0]))
-                if isinstance(values, dict)
-            })
-        modules = algo.learner_group.get_state(components="learner/rl_module")
-        modules = modules["learner"]["rl_module"]
-        weights = {
-            str(mid): _sha([np.asarray(params[k]) for k in sorted(params)], sorted(params))
-            for mid, params in sorted(modules.items(), key=lambda kv: str(kv[0]))
-        }
+        losses = [loss_figures(algo.train()) for _ in range(iterations)]
+        weights = weight_digests(algo)
     finally:
         algo.stop()
     return {
