@@ -106,7 +106,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise CLIError(f"--seed must be >= 0, got {args.seed}.")
     trust = bool(getattr(args, "trust_unverified", False))
-    from rllib_mappg.evaluation import evaluate_checkpoint, read_checkpoint
+    from rllib_mappg.checkpoints import read_checkpoint
+    from rllib_mappg.evaluation import evaluate_checkpoint
 
     try:
         ckpt = read_checkpoint(args.checkpoint, trust)[0]
