@@ -123,6 +123,8 @@ def test_maddpg_line_comes_from_its_own_class_by_name_or_result_key():
     }
     line = iteration_line(result)
     assert line == iteration_line(result, algorithm="MADDPG")
+    # A trainable name outside the package's registry: told by the result, no error.
+    assert line == iteration_line(result, algorithm="MyMADDPG")
     assert line.endswith("| 800 steps/s | sample 1.50s | updates 64 in 2.25s | buffer 3200 | "
                          "critic_loss 0.1250 actor_loss -1.5000")
     # MAPPO's line: MAPPG's fields, no aux part in a result without an aux phase.

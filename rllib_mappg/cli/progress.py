@@ -63,9 +63,9 @@ def iteration_line(result: Dict[str, Any], stop: Optional[Dict[str, Any]] = None
     """One human-readable line per training iteration (with the share of ``stop``
     reached, the time elapsed and an ETA when the stop criteria are given); the
     algorithm's own fields come from its class's ``progress_parts`` (``algorithm``:
-    its trainable name; None: told by its result key)."""
+    its trainable name; None or another name: told by its result key)."""
     from rllib_mappg.names import MADDPG_RESULTS, TEAM_RETURN_KEY
-    from rllib_mappg.registry import algorithm_class
+    from rllib_mappg.registry import ALGORITHMS, algorithm_class
 
     env = result.get("env_runners", {})
     parts = [
@@ -79,7 +79,8 @@ def iteration_line(result: Dict[str, Any], stop: Optional[Dict[str, Any]] = None
         f"(sum over agents {fmt(env.get('episode_return_mean'))})",
         f"ep len {fmt(env.get('episode_len_mean'), '.0f')}",
     ]
-    if algorithm is None:
+    if algorithm not in ALGORITHMS:
+        # Not one of the package's trainables (or not given): told by the result.
         algorithm = "MADDPG" if result.get(MADDPG_RESULTS) is not None else "MAPPG"
     return " | ".join(parts + algorithm_class(algorithm).progress_parts(result))
 

@@ -10,6 +10,7 @@ starts, and into the trial count that decides how progress lines are labelled.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any, Dict, List, Tuple
 
@@ -110,14 +111,17 @@ def get_path(config: Dict[str, Any], path: KeyPath) -> Any:
 
 
 def resolve_search_spaces(config: Dict[str, Any]) -> Dict[str, Any]:
-    """``config`` as Tune's param_space: the sampler forms as Tune domains."""
+    """``config`` as Tune's param_space: the sampler forms as Tune domains (a new
+    dict throughout: ``config`` is left as it is)."""
+    config = copy.deepcopy(config)
     for space in find_search_spaces(config):
         config = set_path(config, space.path, space.domain())
     return config
 
 
 def first_variant(config: Dict[str, Any]) -> Dict[str, Any]:
-    """``config`` with every search space at its first value."""
+    """``config`` with every search space at its first value (a new dict throughout)."""
+    config = copy.deepcopy(config)
     for space in find_search_spaces(config):
         config = set_path(config, space.path, space.first())
     return config

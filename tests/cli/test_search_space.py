@@ -65,3 +65,11 @@ def test_trial_count_multiplies_grids_and_counts_samplers_as_many():
 def test_a_sampler_without_two_bounds_names_its_key():
     with pytest.raises(CLIError, match=r"config\.model_config\.lr: \{uniform: \[low, high\]\} needs two numbers"):
         find_search_spaces({"model_config": {"lr": {"uniform": [0.1]}}})
+
+
+def test_resolved_and_first_variant_configs_share_no_dict_with_the_input():
+    config = {"env_config": {"N": 3, "extra": {"a": 1}}, "lr": {"grid_search": [1, 2]}}
+    for out in (resolve_search_spaces(config), first_variant(config)):
+        out["env_config"]["extra"]["a"] = 2
+        out["env_config"]["N"] = 6
+    assert config == {"env_config": {"N": 3, "extra": {"a": 1}}, "lr": {"grid_search": [1, 2]}}

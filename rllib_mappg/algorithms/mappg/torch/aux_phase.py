@@ -79,9 +79,10 @@ class AuxLoss:
 
     ``terms(minibatch, whole)``: ``{"loss": the scalar to differentiate, "logged":
     {(module id, key): detached term}}`` on ``minibatch``, one thread shard of
-    ``whole`` or ``whole`` itself; means are over ``whole``'s steps, so the shards'
-    terms add up. ``checked``: the logged key whose value must be finite, and
-    how the error names it. ``step(loss, grads)``: one optimiser step from the
+    ``whole`` or ``whole`` itself, optionally with ``"checked"`` (terms to check
+    that are not all logged; default: the logged ones); means are over ``whole``'s
+    steps, so the shards' terms add up. ``checked``: the key whose value must be
+    finite, and how the error names it. ``step(loss, grads)``: one optimiser step from the
     loss (one pass) or from the shards' gradients.
     """
 
@@ -119,15 +120,19 @@ def aux_losses(learner, data: Dict[str, Dict[str, Any]], *, kl_coeff: float,
                        for b in mb.values() if mb is whole or critic_loss_mask(b).shape[0]),
                       torch.zeros(()))
         critic_loss = err_sum / count.clamp(min=1.0)
-        logged = {(CRITIC_MODULE_ID, "aux_critic_loss"): critic_loss.detach()} if count > 0 else {}
-        return {"loss": cfg.vf_loss_coeff * critic_loss, "logged": logged}
+        term = {(CRITIC_MODULE_ID, "aux_critic_loss"): critic_loss.detach()}
+        # Checked always, logged only where the minibatch held critic steps.
+        return {"loss": cfg.vf_loss_coeff * critic_loss, "checked": term,
+                "logged": term if count > 0 else {}}
 
     entries = {
         "actor": AuxLoss(
             epochs=int(cfg.aux_epochs), modules=list, terms=actor_terms,
             checked=("aux_loss", "aux-phase loss"),
             step=lambda loss, grads, mb: learner.aux_actor_step(loss, module_ids, grads, list(mb)),
-            learning_rate=lambda: learner.aux_learning_rate(list(data))),
+            # Every actor this phase steps (with several learners, also those
+            # this learner holds no rows of).
+            learning_rate=lambda: learner.aux_learning_rate(module_ids)),
         "critic": AuxLoss(
             epochs=int(cfg.aux_critic_epochs), modules=lambda mb: [CRITIC_MODULE_ID],
             terms=critic_terms, checked=("aux_critic_loss", "aux-phase critic loss"),
@@ -181,7 +186,7 @@ def run_aux_phase(learner, *, kl_coeff: float) -> Dict[str, Dict[str, float]]:
                     minibatch = {mid: tree.map_structure(lambda x: x[splits[mid][j]], d)
                                  for mid, d in data.items() if len(splits[mid][j])}
                     out, grads = learner.aux_terms_and_gradients(entry, minibatch)
-                    for (mid, name), value in out["logged"].items():
+                    for (mid, name), value in out.get("checked", out["logged"]).items():
                         if name == key:
                             learner._check_finite(value, what, mid)
                     for mid_key, value in out["logged"].items():

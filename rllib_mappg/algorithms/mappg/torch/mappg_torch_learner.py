@@ -23,7 +23,17 @@ from rllib_mappg.multi_agent_config import learner_thread_shards, learner_torch_
 from rllib_mappg.names import CRITIC_MODULE_ID
 from rllib_mappg.algorithms.mappg.torch import aux_phase
 from rllib_mappg.torch import distributed
-from rllib_mappg.algorithms.mappg.torch.losses import critic_loss_mask, critic_part, mask_count, masked_mean, value_error_loss
+# aux_policy_loss and critic_error_sum: also importable here (their path before
+# torch/aux_phase.py and torch/losses.py held them).
+from rllib_mappg.algorithms.mappg.torch.aux_phase import aux_policy_loss  # noqa: F401
+from rllib_mappg.algorithms.mappg.torch.losses import (  # noqa: F401
+    critic_error_sum,
+    critic_loss_mask,
+    critic_part,
+    mask_count,
+    masked_mean,
+    value_error_loss,
+)
 from rllib_mappg.torch.thread_shards import ThreadShards
 
 
@@ -404,8 +414,9 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             return entry.terms(minibatch, minibatch), None
         grads, outs = self._shard_gradients(
             shards, lambda shard: entry.terms(shard, minibatch), entry.modules(minibatch))
-        logged = {key: sum(o["logged"][key] for o in outs) for key in outs[0]["logged"]}
-        return {"loss": None, "logged": logged}, grads
+        summed = {part: {key: sum(o[part][key] for o in outs) for key in outs[0][part]}
+                  for part in ("logged", "checked") if part in outs[0]}
+        return {"loss": None, **summed}, grads
 
     @override(MAPPGLearner)
     def run_aux_phase(self, *, kl_coeff: float) -> Dict[str, Dict[str, float]]:
