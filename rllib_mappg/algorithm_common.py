@@ -19,6 +19,7 @@ from rllib_mappg.checkpoint_manifest import (
     write_manifest,
 )
 from rllib_mappg.envs import EnvOutputError
+from rllib_mappg.rllib_internals import algorithm as rllib_algorithm
 
 logger = logging.getLogger(__name__)
 
@@ -87,8 +88,8 @@ class LocalEvaluationMixin:
         evaluate pay nothing for it.
         """
         if self.eval_env_runner_group is None and getattr(self.env_runner, "env", None) is None:
-            _, env_creator = self._get_env_id_and_creator(
-                self.evaluation_config.env, self.evaluation_config)
+            env_creator = rllib_algorithm.env_creator(
+                self, self.evaluation_config.env, self.evaluation_config)
             # Only reached with evaluation_num_env_runners == 0 (RLlib builds the
             # group itself otherwise), so this group is its local runner alone.
             self.eval_env_runner_group = EnvRunnerGroup(

@@ -1,34 +1,17 @@
-"""Evaluate a MAPPG / MAPPO checkpoint in this process, without Ray or env runners.
+"""Evaluate a MAPPG / MAPPO / MADDPG checkpoint in this process, without Ray or env runners.
 
-``evaluate_checkpoint(path)`` rebuilds the checkpoint's env (``config.env`` and its
-``env_config``, optionally overridden), loads every actor module with
-``RLModule.from_checkpoint`` (the learner-only critic is not needed to act), and
-runs full episodes the way RLlib's multi-agent env runner acts:
-
-- agents are mapped to modules with the checkpoint config's ``policy_mapping_fn``
-  (once per agent per episode), and all agents sharing a module are batched into
-  one forward pass per step;
-- stateful modules (the package's GRU actor) get ``STATE_IN`` from
-  ``module.get_initial_state()`` at the start of every episode and their own
-  ``STATE_OUT`` after that, with a time axis of length 1 on the inputs;
-- actions come from the actor module's own ``compute_actions`` (the acting path
-  a deployed policy uses too): ``explore=False`` (greedy) takes the inference
-  distribution's deterministic action (argmax for Categorical, the mean for a
-  diagonal Gaussian), as RLlib's ``GetActions`` connector does; ``explore=True``
-  samples the exploration distribution; Box actions go to the env as RLlib's
-  ``NormalizeAndClipActions`` sends them (``config.normalize_actions``: unsquashed
-  from [-1, 1] to the bounds; else ``config.clip_actions``: clipped).
-
-Episode ``i`` resets the env with ``seed + i`` and seeds torch's sampling with
-``seed + i`` (in a forked RNG, so the caller's torch RNG state is untouched): the
-same checkpoint, seed and options give the same returns.
-
-Team return: every agent of the package's envs receives the team reward, so the
-team return of an episode is one agent's return; it is computed as the sum of all
-agents' returns divided by the number of agents, exactly as
-``TeamReturnCallback`` logs ``team_episode_return_mean`` during training.
-
-``rllib evaluate`` (``rllib_mappg/cli/evaluate.py``) runs this; videos: ``rllib_mappg/videos.py``.
+``evaluate_checkpoint(path)`` rebuilds the checkpoint's env (its ``env_config``,
+optionally overridden), loads the actor modules (the learner-only critic is not
+needed to act) and plays full episodes as RLlib's multi-agent env runner does:
+agents mapped by the config's ``policy_mapping_fn`` once per episode, one batched
+forward pass per module and step, GRU states from ``get_initial_state()`` carried
+across steps, actions from the module's own ``compute_actions`` (greedy: the
+distribution's deterministic action, as RLlib's ``GetActions``; Box actions
+unsquashed or clipped as ``NormalizeAndClipActions`` sends them). Episode ``i``
+resets the env and seeds torch's sampling (in a forked RNG) with ``seed + i``, so
+a checkpoint, seed and options give the same returns. The team return is the sum
+of all agents' returns over their number, as ``TeamReturnCallback`` logs it.
+``rllib evaluate`` (``cli/evaluate.py``) runs this; videos: ``videos.py``.
 """
 
 from __future__ import annotations
@@ -44,6 +27,7 @@ from rllib_mappg.checkpoints import (  # noqa: F401 (load_*: public here too)
     load_modules,
     read_checkpoint,
 )
+from rllib_mappg.rllib_internals import env_runner as rllib_env_runner
 from rllib_mappg.videos import check_video_path, headless_mujoco_gl, render_fps, write_video
 
 logger = logging.getLogger(__name__)
@@ -54,7 +38,6 @@ __all__ = [
     "evaluate_checkpoint",
 ]
 
-# ------------------------------------------------------------------ evaluation
 def _build_env(env: Any, env_config: Dict[str, Any]):
     from rllib_mappg.envs import ENV_CREATORS, make_env
 
@@ -112,34 +95,21 @@ def _jsonable(value: Any) -> Any:
     return repr(value)
 
 
-class _Actor:
-    """Acts for every agent mapped to one module: one batched
-    ``MAPPGActorTorchRLModule.compute_actions`` call per step (the module's own
-    acting path, shared with deployed policies)."""
-
-    def __init__(self, module: Any, explore: bool, normalize_actions: bool,
-                 clip_actions: bool):
-        self.module = module
-        self.explore = bool(explore)
-        self.normalize = bool(normalize_actions)
-        self.clip = bool(clip_actions)
-
-    def initial_state(self) -> Any:
-        return self.module.get_initial_state()
-
-    def act(self, observations: list, states: list) -> Tuple[list, list]:
-        """Env actions and next states for a list of agents' observations and states."""
-        # Decentralised execution: only each agent's local observation is passed on.
-        local = np.stack([o["obs"] for o in observations])
-        state = ({k: np.stack([s[k] for s in states]) for k in states[0]}
-                 if states and states[0] else {})
-        actions, next_state = self.module.compute_actions(
-            local, state, explore=self.explore,
-            normalize_actions=self.normalize, clip_actions=self.clip)
-        if not next_state:  # a feed-forward actor (MADDPG)
-            return list(actions), [{} for _ in observations]
-        return list(actions), [{k: v[i] for k, v in next_state.items()}
-                               for i in range(len(observations))]
+def act(module: Any, observations: list, states: list, *, explore: bool,
+        normalize_actions: bool, clip_actions: bool) -> Tuple[list, list]:
+    """Env actions and next states of the agents that share ``module``, in one
+    batched ``compute_actions`` call (the acting path deployed policies use)."""
+    # Decentralised execution: only each agent's local observation is passed on.
+    local = np.stack([o["obs"] for o in observations])
+    state = ({k: np.stack([s[k] for s in states]) for k in states[0]}
+             if states and states[0] else {})
+    actions, next_state = module.compute_actions(
+        local, state, explore=bool(explore), normalize_actions=bool(normalize_actions),
+        clip_actions=bool(clip_actions))
+    if not next_state:  # a feed-forward actor (MADDPG)
+        return list(actions), [{} for _ in observations]
+    return list(actions), [{k: v[i] for k, v in next_state.items()}
+                           for i in range(len(observations))]
 
 
 def evaluate_checkpoint(
@@ -200,11 +170,11 @@ def evaluate_checkpoint(
     p, algo_cls, config = read_checkpoint(path, trust_unverified)
     if config.env is None:
         raise ValueError(f"The config stored in {p} names no env.")
-    for attr in ("_env_to_module_connector", "_module_to_env_connector"):
-        if getattr(config, attr, None) is not None:
+    for side in ("env_to_module", "module_to_env"):
+        if rllib_env_runner.user_connector_builder(config, side) is not None:
             logger.warning(
-                "The checkpoint's config has a custom %s; this evaluator feeds raw env "
-                "observations to the modules and does not apply it.", attr.lstrip("_"))
+                "The checkpoint's config has a custom %s_connector; this evaluator feeds "
+                "raw env observations to the modules and does not apply it.", side)
     merged_env_config = dict(config.env_config or {})
     merged_env_config.update(env_config or {})
     video_path = check_video_path(video) if video is not None else None
@@ -212,29 +182,20 @@ def evaluate_checkpoint(
         merged_env_config["render_mode"] = "rgb_array"
         headless_mujoco_gl(config.env)
     modules = load_modules(p)
-    mapping_fn = config.policy_mapping_fn
 
     env = _build_env(config.env, merged_env_config)
-    actors: Dict[str, _Actor] = {}
     returns, lengths = [], []
     frames: Optional[list] = [] if video_path is not None else None
     try:
-        agents = list(env.possible_agents)
-        agent_module: Dict[str, str] = {}
-        for agent in agents:
-            mid = mapping_fn(agent, None)
-            if mid not in modules:
-                raise ValueError(
-                    f"policy_mapping_fn maps agent {agent!r} to module {mid!r}, but the "
-                    f"checkpoint holds the actor modules {sorted(modules)}."
-                )
+        agent_module = {a: _module_of(a, config.policy_mapping_fn, modules)
+                        for a in env.possible_agents}
+        for agent, mid in agent_module.items():
             _check_spaces(env, agent, mid, modules[mid])
-            agent_module[agent] = mid
         with torch.random.fork_rng(devices=[]):
             for ep in range(int(episodes)):
                 torch.manual_seed(int(seed) + ep)
                 ep_return, ep_len = _run_episode(
-                    env, int(seed) + ep, agent_module, modules, actors, explore, config,
+                    env, int(seed) + ep, agent_module, modules, explore, config,
                     frames=frames if ep == 0 else None, max_frames=int(video_max_frames),
                 )
                 returns.append(ep_return)
@@ -265,12 +226,21 @@ def evaluate_checkpoint(
     }
 
 
-#: Video file types ``--video`` writes, and the module (and distribution) each needs
-#: beyond imageio.
-def _run_episode(env, env_seed, agent_module, modules, actors, explore, config,
+def _module_of(agent: str, mapping_fn, modules: Dict[str, Any]) -> str:
+    mid = mapping_fn(agent, None)
+    if mid not in modules:
+        raise ValueError(
+            f"policy_mapping_fn maps agent {agent!r} to module {mid!r}, but the "
+            f"checkpoint holds the actor modules {sorted(modules)}.")
+    return mid
+
+
+def _run_episode(env, env_seed, agent_module, modules, explore, config,
                  frames: Optional[list] = None, max_frames: int = 500):
     """One episode; returns (team return, length in env steps). With ``frames``, appends
     ``env.render()`` after the reset and after each step (up to ``max_frames``)."""
+    acting = dict(explore=explore, normalize_actions=getattr(config, "normalize_actions", True),
+                  clip_actions=getattr(config, "clip_actions", False))
     obs, _ = env.reset(seed=env_seed)
     if frames is not None:
         frames.append(env.render())
@@ -280,31 +250,19 @@ def _run_episode(env, env_seed, agent_module, modules, actors, explore, config,
     length = 0
     while True:
         by_module: Dict[str, list] = {}
-        for agent in obs:
-            if agent in done_agents:
-                continue
+        for agent in (a for a in obs if a not in done_agents):
             if agent not in agent_module:  # an agent that joined mid-run
-                mid = config.policy_mapping_fn(agent, None)
-                if mid not in modules:
-                    raise ValueError(f"policy_mapping_fn maps agent {agent!r} to unknown module {mid!r}.")
-                agent_module[agent] = mid
+                agent_module[agent] = _module_of(agent, config.policy_mapping_fn, modules)
             by_module.setdefault(agent_module[agent], []).append(agent)
         actions = {}
         for mid, group in by_module.items():
-            actor = actors.get(mid)
-            if actor is None:
-                actor = actors[mid] = _Actor(
-                    modules[mid], explore,
-                    getattr(config, "normalize_actions", True),
-                    getattr(config, "clip_actions", False),
-                )
             for agent in group:
                 if agent not in states:
-                    states[agent] = actor.initial_state()
-            acts, next_states = actor.act([obs[a] for a in group], [states[a] for a in group])
-            for agent, act, st in zip(group, acts, next_states):
-                actions[agent] = act
-                states[agent] = st
+                    states[agent] = modules[mid].get_initial_state()
+            acts, next_states = act(modules[mid], [obs[a] for a in group],
+                                    [states[a] for a in group], **acting)
+            for agent, action, state in zip(group, acts, next_states):
+                actions[agent], states[agent] = action, state
         if not actions:
             # Every agent that observed something is done, but the env did not end
             # the episode: stop rather than loop forever.
@@ -317,11 +275,6 @@ def _run_episode(env, env_seed, agent_module, modules, actors, explore, config,
             agent_returns[agent] = agent_returns.get(agent, 0.0) + float(reward)
         if terminateds.get("__all__") or truncateds.get("__all__"):
             break
-        for agent in set(terminateds) | set(truncateds):
-            if agent != "__all__" and (terminateds.get(agent) or truncateds.get(agent)):
-                done_agents.add(agent)
-    n_agents = max(1, len(agent_returns))
-    return sum(agent_returns.values()) / n_agents, length
-
-
-# ------------------------------------------------------------------------- CLI
+        done_agents.update(a for a in set(terminateds) | set(truncateds)
+                           if a != "__all__" and (terminateds.get(a) or truncateds.get(a)))
+    return sum(agent_returns.values()) / max(1, len(agent_returns)), length

@@ -39,16 +39,18 @@ def make_env_instance(env: Any, env_config: Dict[str, Any]):
     """One env instance, as an env runner would make it, from a name registered with
     ``ray.tune.register_env``, a gymnasium id or an env class (the config's ``env``)."""
     from ray.rllib.env.env_context import EnvContext
-    from ray.tune.registry import ENV_CREATOR, _global_registry
+
+    from rllib_mappg.rllib_internals.algorithm import registered_env
 
     context = EnvContext(dict(env_config or {}), worker_index=0)
     if isinstance(env, str):
-        if env in ENV_CREATORS and not _global_registry.contains(ENV_CREATOR, env):
+        if env in ENV_CREATORS and registered_env(env) is None:
             # Registered at import, but Tune's registry forgets that across a
             # ray.shutdown(); registering here also reaches the remote env runners.
             register_envs()
-        if _global_registry.contains(ENV_CREATOR, env):
-            return _global_registry.get(ENV_CREATOR, env)(context)
+        creator = registered_env(env)
+        if creator is not None:
+            return creator(context)
         raise ValueError(
             f"Unknown env {env!r}: register it with ray.tune.registry.register_env, or "
             "use one of this package's envs, 'mpe' or 'mamujoco'."

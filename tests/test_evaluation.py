@@ -18,7 +18,7 @@ from rllib_mappg.names import CRITIC_MODULE_ID, TEAM_RETURN_KEY
 from rllib_mappg.cli import CLIError
 from rllib_mappg.cli.evaluate import add_evaluate_arguments, cmd_evaluate
 from rllib_mappg.evaluation import (
-    _Actor,
+    act,
     evaluate_checkpoint,
     load_actor_modules,
     load_checkpoint_config,
@@ -220,9 +220,9 @@ def _box_actor(bias, normalize_actions, clip_actions):
     with torch.no_grad():  # greedy action = the Gaussian mean = the head's bias
         module._pi_head.weight.zero_()
         module._pi_head.bias.copy_(torch.tensor(bias))
-    actor = _Actor(module, False, normalize_actions, clip_actions)
     obs = [obs_space.sample() for _ in range(3)]
-    actions, states = actor.act(obs, [actor.initial_state() for _ in obs])
+    actions, states = act(module, obs, [module.get_initial_state() for _ in obs], explore=False,
+                          normalize_actions=normalize_actions, clip_actions=clip_actions)
     assert len(states) == 3 and states[0]["h"].shape == (8,)
     return np.stack(actions)
 

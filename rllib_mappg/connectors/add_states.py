@@ -26,6 +26,8 @@ from ray.rllib.core.rl_module.multi_rl_module import MultiRLModule
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.numpy import convert_to_numpy
 
+from rllib_mappg.rllib_internals import connectors as rllib_connectors
+
 __all__ = ["ArrayAddStates", "use_array_add_states"]
 
 
@@ -57,7 +59,7 @@ class ArrayAddStates(AddStatesFromEpisodesToBatch):
                  explore: Optional[bool] = None, shared_data: Optional[dict] = None,
                  **kwargs) -> Any:
         # RLlib's early outs (stateless module, states already there) stay RLlib's.
-        handled = (self._as_learner_connector and rl_module is not None
+        handled = (rllib_connectors.is_learner_connector(self) and rl_module is not None
                    and rl_module.is_stateful() and Columns.STATE_IN not in batch
                    and Columns.NEXT_OBS not in batch)
         plan = self._plan(rl_module, episodes) if handled else None

@@ -30,6 +30,8 @@ from ray.rllib.utils.annotations import override
 from ray.rllib.utils.postprocessing.zero_padding import split_and_zero_pad
 from ray.rllib.utils.spaces.space_utils import BatchedNdArray
 
+from rllib_mappg.rllib_internals import connectors as rllib_connectors
+
 __all__ = ["ArrayZeroPad", "pad_episodes", "unpad_episodes", "use_array_zero_pad"]
 
 
@@ -152,7 +154,7 @@ class ArrayZeroPad(AddTimeDimToBatchAndZeroPad):
     @override(AddTimeDimToBatchAndZeroPad)
     def __call__(self, *, rl_module, batch: Dict[str, Any], episodes, explore=None,
                  shared_data: Optional[dict] = None, **kwargs) -> Any:
-        if (not self._as_learner_connector or rl_module is None
+        if (not rllib_connectors.is_learner_connector(self) or rl_module is None
                 or not rl_module.is_stateful() or Columns.STATE_IN in batch):
             return super().__call__(rl_module=rl_module, batch=batch, episodes=episodes,
                                     explore=explore, shared_data=shared_data, **kwargs)
@@ -162,7 +164,7 @@ class ArrayZeroPad(AddTimeDimToBatchAndZeroPad):
             # None: a stateless module's items stay unpadded, as in RLlib's piece.
             if mid not in seq_len_of:
                 stateful = mid is None or rl_module[mid].is_stateful()
-                seq_len_of[mid] = self._get_max_seq_len(rl_module, module_id=mid) if stateful else None
+                seq_len_of[mid] = rllib_connectors.max_seq_len(self, rl_module, mid) if stateful else None
             return seq_len_of[mid]
 
         for column, column_data in list(batch.items()):

@@ -54,6 +54,7 @@ from ray.rllib.utils.torch_utils import convert_to_torch_tensor
 
 from rllib_mappg.connectors.agent_order import agent_order
 from rllib_mappg.env_runners.seeded_multi_agent_env_runner import SeededMultiAgentEnvRunner
+from rllib_mappg.rllib_internals import env_runner as rllib_env_runner
 
 torch, _ = try_import_torch()
 logger = logging.getLogger(__name__)
@@ -166,17 +167,15 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
 
     def _callback_implemented(self, name: str) -> bool:
         base = getattr(RLlibCallback, name)
-        # `_callbacks`: the parent's callback objects (it has no public accessor).
         return bool(getattr(self.config, f"callbacks_{name}", None)) or any(
-            getattr(type(cb), name, base) is not base for cb in self._callbacks)
+            getattr(type(cb), name, base) is not base for cb in rllib_env_runner.callbacks(self))
 
     def _lean_unsupported_reason(self) -> Optional[str]:
         cfg = self.config
         if cfg.framework_str != "torch" or torch is None:
             return f"the framework is {cfg.framework_str!r}, not torch"
         for side in ("env_to_module", "module_to_env"):
-            # AlgorithmConfig keeps the user's connector builders only in these fields.
-            if getattr(cfg, f"_{side}_connector", None) is not None:
+            if rllib_env_runner.user_connector_builder(cfg, side) is not None:
                 return f"a custom {side.replace('_', '-')} connector is configured"
             if not getattr(cfg, f"add_default_connectors_to_{side}_pipeline"):
                 return f"add_default_connectors_to_{side}_pipeline is False"
@@ -200,11 +199,10 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
             raise ValueError("LeanMultiAgentEnvRunner has no RLModule: sample with random_actions=True.")
         self._counts: Tuple[Counter, Counter] = (Counter(), Counter())  # agent, module steps
         self._env_time, self._infer_time, self._env_calls = 0.0, 0.0, 0
-        # `_needs_initial_reset`: the parent's flag (set by make_env), no public one.
-        if force_reset or num_episodes is not None or self._needs_initial_reset:
+        if force_reset or num_episodes is not None or rllib_env_runner.needs_initial_reset(self):
             self._reset_all()
         if num_episodes is not None:
-            self._needs_initial_reset = True
+            rllib_env_runner.set_needs_initial_reset(self, True)
         done: List[MultiAgentEpisode] = []
         env_ts = agent_ts = 0
         by_agent_steps = self.config.count_steps_by != "env_steps"
@@ -248,12 +246,12 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
             for i, slot in enumerate(self._slots):
                 if not slot.needs_reset and slot.t > slot.lookback:
                     ongoing.append(self._build_chunk(i, final=False))
-                    # The parent's bookkeeping of returned chunks, read by get_metrics.
-                    self._ongoing_episodes_for_metrics[ongoing[-1].id_].append(ongoing[-1])
+                    rllib_env_runner.ongoing_episodes_for_metrics(self)[ongoing[-1].id_].append(
+                        ongoing[-1])
             self._compact()
         for slot in self._slots:
             self._flush_counts(slot)
-        self._done_episodes_for_metrics.extend(done)  # also the parent's, for get_metrics
+        rllib_env_runner.done_episodes_for_metrics(self).extend(done)
         self._log_metrics(env_ts, len(done))
         return done + ongoing
 
@@ -262,7 +260,7 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
         ``SeededMultiAgentEnvRunner._try_env_reset``) and starts new episodes."""
         for slot in self._slots:
             self._flush_counts(slot)
-        self._ongoing_episodes_for_metrics.clear()
+        rllib_env_runner.ongoing_episodes_for_metrics(self).clear()
         self._spaces = [({a: e.get_observation_space(a) for a in e.possible_agents},
                          {a: e.get_action_space(a) for a in e.possible_agents})
                         for e in (env.unwrapped for env in self.env.envs)]
@@ -277,7 +275,7 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
         obs, infos = self._try_env_reset()
         for i in range(self.num_envs):
             self._start_episode(i, obs[i], infos[i], row0=0)
-        self._needs_initial_reset = False
+        rllib_env_runner.set_needs_initial_reset(self, False)
 
     def _compact(self) -> None:
         """Drops the table rows before the first one an ongoing chunk still holds."""
@@ -377,9 +375,10 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
         """Stores the acting envs' observations, computes their actions (one forward pass
         per module), stores them with the module outputs; returns the env actions."""
         slots, row = self._slots, self._row
+        seq_no = rllib_env_runner.weights_seq_no(self)
         layout: Dict[Any, Tuple[List, List]] = {}  # module -> rows' (env, agent), columns
         for i in acting:
-            slots[i].seq_nos.append(self._weights_seq_no)  # the parent's (no accessor)
+            slots[i].seq_nos.append(seq_no)
             for mid, aids, cols in slots[i].groups:
                 keys, idx = layout.setdefault(mid, ([], []))
                 keys.extend((i, a) for a in aids)
@@ -523,8 +522,8 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
         kwargs = dict(episode=episode, env_runner=self, metrics_logger=self.metrics,
                       env=self.env.unwrapped, rl_module=self.module, env_index=env_index)
         if which == "on_episode_end":
-            kwargs["prev_episode_chunks"] = self._ongoing_episodes_for_metrics[episode.id_]
-        make_callback(which, callbacks_objects=self._callbacks,
+            kwargs["prev_episode_chunks"] = rllib_env_runner.ongoing_episodes_for_metrics(self)[episode.id_]
+        make_callback(which, callbacks_objects=rllib_env_runner.callbacks(self),
                       callbacks_functions=getattr(self.config, f"callbacks_{which}"), kwargs=kwargs)
 
     def _flush_counts(self, slot: _Slot) -> None:
@@ -536,15 +535,13 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
 
     def _log_metrics(self, env_steps: int, num_episodes: int) -> None:
         """The stock runner's sampling metrics, logged once per call."""
+        rllib_env_runner.log_sampled_env_steps(self, env_steps, self._env_calls)
         m = self.metrics
         if env_steps:
-            # The parent's Ray (Prometheus) counters, as the stock runner updates them.
-            self._log_env_steps(metric=self._metrics_num_env_steps_sampled, num_steps=env_steps)
             m.log_value(NUM_ENV_STEPS_SAMPLED, env_steps, reduce="sum")
             m.log_value(NUM_ENV_STEPS_SAMPLED_LIFETIME, env_steps, reduce="lifetime_sum",
                         with_throughput=True)
         if self._env_calls:
-            self._log_env_steps(metric=self._metrics_num_try_env_step, num_steps=self._env_calls)
             m.log_value(ENV_STEP_TIMER, self._env_time / self._env_calls, reduce="ema")
             m.log_value(RLMODULE_INFERENCE_TIMER, self._infer_time / self._env_calls, reduce="ema")
         if num_episodes:

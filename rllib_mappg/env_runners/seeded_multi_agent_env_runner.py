@@ -17,6 +17,7 @@ from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.env_runners.seeding import make_seeder
 from rllib_mappg.envs.base import EnvOutputError
 from rllib_mappg.envs.vector_mpe_env import make_vector_env
+from rllib_mappg.rllib_internals import env_runner as rllib_env_runner
 
 logger = logging.getLogger(__name__)
 
@@ -53,7 +54,7 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
         # How many times this runner handed an EnvOutputError back (the driver
         # should stop at the first: tests/envs/test_base.py).
         self.env_output_errors_returned = 0
-        insert_agent_order(self._env_to_module)
+        insert_agent_order(rllib_env_runner.env_to_module(self))
 
     @override(MultiAgentEnvRunner)
     def make_env(self) -> None:
@@ -91,10 +92,10 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
         if not self.config.disable_env_checking:
             for env in vector_env.envs:
                 check_multiagent_environments(env.unwrapped)
-        self._needs_initial_reset = True
+        rllib_env_runner.set_needs_initial_reset(self, True)
         make_callback(
             "on_environment_created",
-            callbacks_objects=self._callbacks,
+            callbacks_objects=rllib_env_runner.callbacks(self),
             callbacks_functions=self.config.callbacks_on_environment_created,
             kwargs=dict(env_runner=self, metrics_logger=self.metrics, env=vector_env.unwrapped,
                         env_context=env_ctx),
@@ -126,6 +127,7 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
                        options: Optional[dict] = None) -> Tuple[Any, Any]:
         # RLlib passes `self._seed` exactly at the initial reset and None at
         # every later one (which must keep each sub-env's running stream).
-        if self._needs_initial_reset and getattr(self, "_sub_env_seeder", None) is not None:
+        if (rllib_env_runner.needs_initial_reset(self)
+                and getattr(self, "_sub_env_seeder", None) is not None):
             seed = self._sub_env_seeder.next_seeds(self.num_envs)
         return super()._try_env_reset(seed=seed, options=options)

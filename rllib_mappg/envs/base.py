@@ -222,7 +222,6 @@ class GlobalStateMultiAgentEnv(MultiAgentEnv):
 
         self.possible_agents = list(par_env.possible_agents)
         self.agents = list(self.possible_agents)
-        self._agent_ids = set(self.possible_agents)
         n_agents = len(self.possible_agents)
         # Before anything else touches the env: an unsupported action space would
         # otherwise only fail when RLlib builds the actor, possibly inside a remote

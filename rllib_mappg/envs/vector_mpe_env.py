@@ -17,6 +17,7 @@ import numpy as np
 from ray.rllib.env.vector.sync_vector_multi_agent_env import SyncVectorMultiAgentEnv
 
 from rllib_mappg.envs.mpe import MPEEnv, make_vector_mpe_world, parse_mpe_config
+from rllib_mappg.rllib_internals import envs as rllib_envs
 
 __all__ = ["VectorMPEEnv", "make_vector_env"]
 
@@ -82,7 +83,8 @@ class VectorMPEEnv(SyncVectorMultiAgentEnv):
 
     def step(self, actions: List[Dict[str, Any]]):
         """``SyncVectorMultiAgentEnv.step`` (next-step auto-reset), physics batched."""
-        self._stage([None if self._autoreset_envs[i] else a for i, a in enumerate(actions)])
+        resetting = rllib_envs.autoreset_flags(self)
+        self._stage([None if resetting[i] else a for i, a in enumerate(actions)])
         try:
             return super().step(actions)
         finally:
@@ -117,13 +119,13 @@ def make_vector_env(env: Any, env_config: Mapping[str, Any] | None, num_envs: in
     vector env).
     """
     if env == "mpe":
-        from ray.tune.registry import ENV_CREATOR, _global_registry
-
         from rllib_mappg.envs.registry import _create_mpe
+        from rllib_mappg.rllib_internals.algorithm import registered_env
 
         # A user's own registration under "mpe" (e.g. a wrapper around MPEEnv) wins,
         # as it does in RLlib's make_env.
-        if _global_registry.contains(ENV_CREATOR, "mpe") and _global_registry.get(ENV_CREATOR, "mpe") is not _create_mpe:
+        creator = registered_env("mpe")
+        if creator is not None and creator is not _create_mpe:
             return None
     elif env is not MPEEnv:
         return None

@@ -15,6 +15,8 @@ from typing import Iterable, List, Optional, Sequence
 import torch
 import torch.distributed as dist
 
+from rllib_mappg.rllib_internals import learner as rllib_learner
+
 
 def world_size() -> int:
     """Number of learners in this process's group; 1 outside one."""
@@ -135,7 +137,7 @@ class ExplicitSyncLearnerMixin:
         """Call at the end of ``build()``."""
         if world_size() == 1:
             return
-        check_same_layout(list(self._params.values()), "parameters")
+        check_same_layout(list(rllib_learner.params_by_ref(self).values()), "parameters")
         broadcast_from_first(
             t for mid in sorted(self.module.keys(), key=str)
             for t in self.module[mid].state_dict().values())

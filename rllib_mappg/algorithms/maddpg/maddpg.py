@@ -37,6 +37,7 @@ from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
 from rllib_mappg.memory_estimate import space_bytes
 from rllib_mappg.multi_agent_config import MultiAgentEnvConfigMixin
 from rllib_mappg.names import CRITIC_MODULE_ID, MADDPG_RESULTS, REPLAY_BUFFER_STATE  # noqa: F401 (re-exported)
+from rllib_mappg.rllib_internals import learner as rllib_learner
 from rllib_mappg.replay_buffers import (
     JointTransitionBuffer,
     action_dim,
@@ -332,8 +333,8 @@ class MADDPG(VerifiedCheckpointMixin, LocalEvaluationMixin, Algorithm):
     @override(Algorithm)
     def get_state(self, components=None, *, not_components=None, **kwargs) -> Dict[str, Any]:
         state = super().get_state(components, not_components=not_components, **kwargs)
-        if self.config.store_buffer_in_checkpoints and self._check_component(
-                REPLAY_BUFFER_STATE, components, not_components):
+        if self.config.store_buffer_in_checkpoints and rllib_learner.wants_component(
+                self, REPLAY_BUFFER_STATE, components, not_components):
             state[REPLAY_BUFFER_STATE] = self._buffer.get_state()
         return state
 

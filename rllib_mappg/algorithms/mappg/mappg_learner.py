@@ -20,6 +20,7 @@ from rllib_mappg.connectors.agent_order import insert_agent_order
 from rllib_mappg.connectors.centralised_critic_gae import CentralisedCriticGAE
 from rllib_mappg.connectors.zero_pad import use_array_zero_pad
 from rllib_mappg.names import AUX_BUFFER_COMPONENT, CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
+from rllib_mappg.rllib_internals import learner as rllib_learner
 from rllib_mappg.torch import distributed
 
 #: Columns of each policy-phase train batch kept for the aux phase.
@@ -78,17 +79,18 @@ class MAPPGLearner(Learner, abc.ABC):
         self._aux_buffer: Dict[str, List[Dict[str, Any]]] = {}
         # All learners' buffers, merged by the algorithm for a multi-learner checkpoint.
         self._staged_aux_buffer: Optional[AuxBufferState] = None
+        pipeline = rllib_learner.learner_connector(self)
         if (
-            self._learner_connector is not None
+            pipeline is not None
             and self.config.add_default_connectors_to_learner_pipeline
         ):
             arrays = self.config.use_array_connectors
             # As in PPOLearner: elongate episodes by one step so the bootstrap value
             # comes out of the same critic pass (RLlib's piece, or the same with
             # flags as arrays), and compute GAE last.
-            self._learner_connector.prepend(
+            pipeline.prepend(
                 ArrayAddOneTs() if arrays else AddOneTsToEpisodesAndTruncate())
-            self._learner_connector.append(
+            pipeline.append(
                 CentralisedCriticGAE(
                     gamma=self.config.gamma,
                     lambda_=self.config.lambda_,
@@ -98,13 +100,13 @@ class MAPPGLearner(Learner, abc.ABC):
             # Rows and modules in a fixed agent order, not in the per-process set
             # order of RLlib's episode iteration (CentralisedCriticGAE reads the
             # rows back in that order).
-            insert_agent_order(self._learner_connector)
+            insert_agent_order(pipeline)
             if arrays:
                 # RLlib's padding piece with array copies (the same batch, a fraction
                 # of the time), and its GRU-state piece with array slices (the same
                 # states).
-                use_array_zero_pad(self._learner_connector)
-                use_array_add_states(self._learner_connector)
+                use_array_zero_pad(pipeline)
+                use_array_add_states(pipeline)
 
     @classmethod
     @override(Learner)
@@ -133,7 +135,7 @@ class MAPPGLearner(Learner, abc.ABC):
     @override(Learner)
     def get_state(self, components=None, *, not_components=None, **kwargs):
         state = super().get_state(components, not_components=not_components, **kwargs)
-        if self._check_component(AUX_BUFFER_COMPONENT, components, not_components):
+        if rllib_learner.wants_component(self, AUX_BUFFER_COMPONENT, components, not_components):
             state[AUX_BUFFER_COMPONENT] = (
                 self._staged_aux_buffer if self._staged_aux_buffer is not None
                 else self.aux_buffer_state())

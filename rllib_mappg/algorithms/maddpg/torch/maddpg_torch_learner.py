@@ -14,6 +14,7 @@ from ray.rllib.utils.annotations import override
 
 from rllib_mappg.multi_agent_config import learner_torch_threads
 from rllib_mappg.names import CRITIC_MODULE_ID
+from rllib_mappg.rllib_internals import learner as rllib_learner
 from rllib_mappg.torch import distributed
 
 
@@ -151,7 +152,7 @@ class MADDPGTorchLearner(distributed.ExplicitSyncLearnerMixin, TorchLearner):
             group = [group] if isinstance(group, dict) else list(group)
             batch = group[rank]
             # Replay rows arrive as numpy: onto the learner's device (a GPU learner).
-            dev = self._device
+            dev = self.device
             t = {k: torch.as_tensor(np.asarray(v), device=dev) for k, v in batch.items()
                  if not isinstance(v, list)}
             obs = [torch.as_tensor(o, dtype=torch.float32, device=dev) for o in batch["obs"]]
@@ -241,7 +242,7 @@ class MADDPGTorchLearner(distributed.ExplicitSyncLearnerMixin, TorchLearner):
     @override(TorchLearner)
     def get_state(self, components=None, *, not_components=None, **kwargs):
         state = super().get_state(components, not_components=not_components, **kwargs)
-        if self._check_component("maddpg_reward_stats", components, not_components):
+        if rllib_learner.wants_component(self, "maddpg_reward_stats", components, not_components):
             state["maddpg_reward_stats"] = self._reward_stats.get_state()
         return state
 

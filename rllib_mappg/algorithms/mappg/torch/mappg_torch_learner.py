@@ -21,6 +21,7 @@ from ray.rllib.utils.typing import ModuleID
 from rllib_mappg.algorithms.mappg.mappg_learner import MAPPGLearner
 from rllib_mappg.multi_agent_config import learner_thread_shards, learner_torch_threads
 from rllib_mappg.names import CRITIC_MODULE_ID
+from rllib_mappg.rllib_internals import learner as rllib_learner
 from rllib_mappg.algorithms.mappg.torch import aux_phase
 from rllib_mappg.torch import distributed
 # aux_policy_loss and critic_error_sum: also importable here (their path before
@@ -65,7 +66,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         # TorchLearner's version, less its DDP `no_sync()` contexts around the
         # optimizer step, which assume DDP-wrapped modules when num_learners > 1
         # (there are none: see ExplicitSyncLearnerMixin; compute_gradients() averages).
-        self._compute_off_policyness(batch)
+        rllib_learner.record_off_policyness(self, batch)
         shards = self._shards_of(batch)
         if shards is not None:
             return self._sharded_update(batch, shards)
@@ -81,8 +82,9 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         if distributed.world_size() > 1:
             # Also where this learner had no loss (super() returned early): the
             # all-reduce is a collective every learner must join.
-            self._sync_gradients(list(self._params.values()))
-            grads = {ref: p.grad for ref, p in self._params.items()}
+            params = rllib_learner.params_by_ref(self)
+            self._sync_gradients(list(params.values()))
+            grads = {ref: p.grad for ref, p in params.items()}
         return grads
 
     @override(TorchLearner)
@@ -90,7 +92,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         # RLlib's default builds Adam with torch's eps (1e-8); MAPPO uses 1e-5
         # (config.adam_eps), which damps steps on parameters with tiny second moments.
         config = config or self.config
-        params = self.get_parameters(self._module[module_id])
+        params = self.get_parameters(self.module[module_id])
         self.register_optimizer(
             module_id=module_id,
             optimizer=torch.optim.Adam(params, eps=float(config.adam_eps)),
@@ -99,7 +101,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         )
 
     def _to_tensor(self, array):
-        return torch.as_tensor(array, device=self._device)
+        return torch.as_tensor(array, device=self.device)
 
     def _aux_optimizer(self, module_id) -> torch.optim.Optimizer:
         """The aux phase's own Adam for one actor (``aux_optimizer="separate"``).
@@ -110,7 +112,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         """
         if module_id not in self._aux_optimizers:
             # Its step size is set at the start of every phase (_set_aux_optimizer_lr).
-            params = list(self.get_parameters(self._module[module_id]))
+            params = list(self.get_parameters(self.module[module_id]))
             self._aux_optimizers[module_id] = torch.optim.Adam(
                 params, eps=float(self.config.adam_eps))
         return self._aux_optimizers[module_id]
@@ -138,7 +140,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             optim.zero_grad(set_to_none=True)
         if grads is not None:
             for mid, module_grads in grads.items():
-                for p, g in zip(self._module[mid].parameters(), module_grads):
+                for p, g in zip(self.module[mid].parameters(), module_grads):
                     p.grad = g
         elif stepped:
             loss.backward()
@@ -162,7 +164,7 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         for mid in module_ids:
             lr = self.config.aux_lr
             if lr is None:
-                lr = self._get_optimizer_lr(self.get_optimizers_for_module(mid)[0][1])
+                lr = rllib_learner.optimizer_lr(self, self.get_optimizers_for_module(mid)[0][1])
             for group in self._aux_optimizer(mid).param_groups:
                 group["lr"] = float(lr)
 
@@ -170,7 +172,8 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
     def get_state(self, components=None, *, not_components=None, **kwargs):
         state = super().get_state(components, not_components=not_components, **kwargs)
         optims = self._aux_optimizers
-        if optims and self._check_component(AUX_OPTIMIZER_COMPONENT, components, not_components):
+        if optims and rllib_learner.wants_component(self, AUX_OPTIMIZER_COMPONENT, components,
+                                                    not_components):
             state[AUX_OPTIMIZER_COMPONENT] = {
                 mid: tree.map_structure(
                     lambda x: x.detach().cpu().numpy() if torch.is_tensor(x) else x,
@@ -305,15 +308,16 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
                     "losses": {mid: loss.detach() for mid, loss in losses.items()},
                     "stats": stats}
 
-        refs = list(self._params)
+        params = rllib_learner.params_by_ref(self)
+        refs = list(params)
         grads, outs = self._thread_shards.gradients(
-            shards, shard_loss, [self._params[ref] for ref in refs])
+            shards, shard_loss, [params[ref] for ref in refs])
         losses = {mid: sum(out["losses"][mid] for out in outs) for mid in outs[0]["losses"]}
         stats = {mid: {key: sum(out["stats"][mid][key] for out in outs) for key in keys}
                  for mid, keys in outs[0]["stats"].items()}
         # Raises before anything is applied, as compute_losses() does.
         self._check_and_log(losses, stats)
-        for optim in self._optimizer_parameters:
+        for optim in rllib_learner.optimizers(self):
             optim.zero_grad(set_to_none=True)
         gradients = {ref: g for ref, g in zip(refs, grads) if g is not None}
         self.apply_gradients(self.postprocess_gradients(gradients))
@@ -337,17 +341,17 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
             self.apply_gradients(self.postprocess_gradients(
                 {ref: g for ref, g in computed.items() if g is not None}))
             return
-        for optim in self._optimizer_parameters:
+        for optim in rllib_learner.optimizers(self):
             optim.zero_grad(set_to_none=True)
         by_param = {id(p): g for mid, module_grads in grads.items()
-                    for p, g in zip(self._module[mid].parameters(), module_grads)}
-        refs = {ref: by_param[id(p)] for ref, p in self._params.items()
+                    for p, g in zip(self.module[mid].parameters(), module_grads)}
+        refs = {ref: by_param[id(p)] for ref, p in rllib_learner.params_by_ref(self).items()
                 if by_param.get(id(p)) is not None}
         self.apply_gradients(self.postprocess_gradients(refs))
 
     def _shard_gradients(self, shards, loss_fn, module_ids) -> Tuple[Dict[str, list], list]:
         """The thread shards' summed gradients per module (``parameters()`` order)."""
-        params = {mid: list(self._module[mid].parameters()) for mid in module_ids}
+        params = {mid: list(self.module[mid].parameters()) for mid in module_ids}
         flat, outs = self._thread_shards.gradients(
             shards, loss_fn, [p for ps in params.values() for p in ps])
         grads, start = {}, 0
@@ -377,13 +381,13 @@ class MAPPGTorchLearner(distributed.ExplicitSyncLearnerMixin, MAPPGLearner, Torc
         saved = []
         for mid in module_ids:
             for _, optim in self.get_optimizers_for_module(mid):
-                saved.append((optim, self._get_optimizer_lr(optim)))
-                self._set_optimizer_lr(optim, aux_lr)
+                saved.append((optim, rllib_learner.optimizer_lr(self, optim)))
+                rllib_learner.set_optimizer_lr(self, optim, aux_lr)
         try:
             yield
         finally:
             for optim, lr in saved:
-                self._set_optimizer_lr(optim, lr)
+                rllib_learner.set_optimizer_lr(self, optim, lr)
 
     def take_aux_buffer(self) -> Tuple[Optional[Dict[str, Dict[str, Any]]], int, list]:
         """The buffered iterations, one batch per actor, and the buffer cleared:
