@@ -384,7 +384,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     try:
         report = write_report(Path(args.results), Path(args.output) if args.output else None,
                               metric=args.metric, finished_only=args.finished_only,
-                              marl_eval=Path(args.marl_eval) if args.marl_eval else None)
+                              marl_eval=Path(args.marl_eval) if args.marl_eval else None,
+                              add_histories=[Path(p) for p in args.add_histories or ()])
     except (FileNotFoundError, ValueError) as e:
         raise CLIError(str(e))
     print(f"Report: {report}")
@@ -475,6 +476,10 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--marl-eval", metavar="FILE.json",
                         help="Also write the histories as marl-eval's raw-data JSON (the "
                         "format BenchMARL and EPyMARL results come in)")
+    report.add_argument("--add-histories", nargs="+", metavar="FILE.csv",
+                        help="Earlier reports' <study>_<metric>_histories.csv: their seeds "
+                        "are added where the trials under the results folder lack them (a "
+                        "study run in parts, on several machines)")
     report.set_defaults(func=cmd_report)
     return parser
 

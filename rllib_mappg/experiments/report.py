@@ -25,7 +25,7 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -176,12 +176,9 @@ def describe_trials(root: Path) -> List[Tuple[Path, str, str, str, str]]:
     return described
 
 
-def _read_history_files(root: Path, metric: str
-                        ) -> Dict[str, Dict[str, Dict[str, Dict[int, History]]]]:
-    out: Dict[str, Dict[str, Dict[str, Dict[int, History]]]] = {}
-    suffix = f"_{metric}_histories.csv"
-    for path in sorted(root.glob(f"*{suffix}")):
-        study = path.name[: -len(suffix)]
+def _read_history_file(path: Path, study: str,
+                       out: Dict[str, Dict[str, Dict[str, Dict[int, History]]]]) -> None:
+    try:
         with open(path, newline="") as f:
             for row in csv.DictReader(f):
                 cell = (out.setdefault(study, {}).setdefault(row["task"], {})
@@ -189,10 +186,29 @@ def _read_history_files(root: Path, metric: str
                 steps, values = cell.setdefault(int(row["seed"]), ([], []))
                 steps.append(float(row["env_steps"]))
                 values.append(float(row["value"]))
+    except (KeyError, ValueError) as e:
+        raise ValueError(f"{path} is not a report's histories CSV (columns task, algo, seed, "
+                         f"env_steps, value): {e!r}") from None
+
+
+def _history_file_study(path: Path, metric: str) -> str:
+    suffix = f"_{metric}_histories.csv"
+    if not path.name.endswith(suffix):
+        raise ValueError(f"{path} is not a {metric} histories CSV: its name should end in "
+                         f"{suffix} (an earlier `rllib report --metric {metric}`'s output).")
+    return path.name[: -len(suffix)]
+
+
+def _read_history_files(root: Path, metric: str
+                        ) -> Dict[str, Dict[str, Dict[str, Dict[int, History]]]]:
+    out: Dict[str, Dict[str, Dict[str, Dict[int, History]]]] = {}
+    for path in sorted(root.glob(f"*_{metric}_histories.csv")):
+        _read_history_file(path, _history_file_study(path, metric), out)
     return out
 
 
-def collect(root: Path, metric: str = "eval", finished_only: bool = False
+def collect(root: Path, metric: str = "eval", finished_only: bool = False,
+            add_histories: Sequence[Path] = ()
             ) -> Dict[str, Dict[str, Dict[str, Dict[int, History]]]]:
     """{study: {task: {algo: {seed: history}}}} for every trial under ``root`` (any
     layout), or from the histories CSVs of an earlier report where ``root`` holds
@@ -200,12 +216,19 @@ def collect(root: Path, metric: str = "eval", finished_only: bool = False
 
     ``finished_only``: leave out trials still running or interrupted (their last
     iterations are not the budget's last), naming each on stderr.
+    ``add_histories``: histories CSVs of earlier reports (a study run in parts, on
+    several machines), whose seeds are added where no trial under ``root`` (finished
+    or not) has that study, task, algorithm and seed.
     """
     out: Dict[str, Dict[str, Dict[str, Dict[int, History]]]] = {}
     described = describe_trials(root)
     if not described:
-        return _read_history_files(root, metric)
+        out = _read_history_files(root, metric)
+    taken = set()
     for trial_dir, study, _env, task, algo in described:
+        params_file = trial_dir / "params.json"
+        params = json.loads(params_file.read_text()) if params_file.is_file() else {}
+        taken.add((study, task, algo, int(params.get("seed") or 0)))
         if finished_only and not trial_finished(trial_dir):
             print(f"report: left out unfinished trial {trial_dir}", file=sys.stderr)
             continue
@@ -216,6 +239,19 @@ def collect(root: Path, metric: str = "eval", finished_only: bool = False
             while seed in cell:  # repeated samples of one config share a seed
                 seed += 1_000_000
             cell[seed] = history
+    for path in map(Path, add_histories):
+        if not path.is_file():
+            raise FileNotFoundError(f"No histories CSV {path} (--add-histories takes the "
+                                    "*_histories.csv an earlier report wrote).")
+        earlier: Dict[str, Dict[str, Dict[str, Dict[int, History]]]] = {}
+        _read_history_file(path, _history_file_study(path, metric), earlier)
+        for study, tasks in earlier.items():
+            for task, algos in tasks.items():
+                for algo, seeds in algos.items():
+                    cell = out.setdefault(study, {}).setdefault(task, {}).setdefault(algo, {})
+                    for seed, history in seeds.items():
+                        if (study, task, algo, seed) not in taken and seed not in cell:
+                            cell[seed] = history
     return out
 
 
@@ -325,13 +361,15 @@ def write_marl_eval_json(data: Dict[str, Dict[str, Dict[str, Dict[int, History]]
 
 
 def write_report(root: Path, output: Optional[Path] = None, metric: str = "eval",
-                 finished_only: bool = False, marl_eval: Optional[Path] = None) -> Path:
+                 finished_only: bool = False, marl_eval: Optional[Path] = None,
+                 add_histories: Sequence[Path] = ()) -> Path:
     """Writes every study's table, figure and histories and ``report.md``; returns
     its path. ``root``: any folder of Tune trials (see the module docstring), or an
     earlier report's folder.
 
     ``metric``: "eval" or "train", see :func:`read_trial`. ``marl_eval``: also write
-    marl-eval's JSON there.
+    marl-eval's JSON there. ``add_histories``: earlier reports' histories CSVs whose
+    seeds the trials under ``root`` lack (see :func:`collect`).
     """
     if metric not in METRICS:
         raise ValueError(f"Unknown report metric {metric!r}; choose one of {sorted(METRICS)}.")
@@ -343,7 +381,7 @@ def write_report(root: Path, output: Optional[Path] = None, metric: str = "eval"
                                 "an earlier report).")
     output = Path(output or root)
     output.mkdir(parents=True, exist_ok=True)
-    data = collect(root, metric, finished_only=finished_only)
+    data = collect(root, metric, finished_only=finished_only, add_histories=add_histories)
     if not data:
         hint = (" (these are training runs: try --metric train)"
                 if metric == "eval" and collect(root, "train") else "")

@@ -235,6 +235,36 @@ def test_a_report_regenerates_from_its_histories_alone(tmp_path, capsys):
     assert "*_train_histories.csv" in capsys.readouterr().err
 
 
+def test_a_study_run_in_parts_adds_an_earlier_parts_histories(tmp_path, capsys):
+    # Part one (another machine): seeds 0 and 1 of MAPPG, seed 0 of MAPPO; its report
+    # is all that is left of it.
+    fake_trial(tmp_path / "one", "mpe", "spread_3", "MAPPG", 0, [-120.0] * 12)
+    fake_trial(tmp_path / "one", "mpe", "spread_3", "MAPPG", 1, [-122.0] * 12)
+    fake_trial(tmp_path / "one", "mpe", "spread_3", "MAPPO", 0, [-500.0] * 12)
+    write_report(tmp_path / "one", tmp_path / "committed")
+    earlier = tmp_path / "committed" / "mpe_eval_histories.csv"
+    # Part two: seed 2 of MAPPG; MAPPO's seed 0 rerun (the trial here wins over the
+    # earlier history), and a MAPPO seed 1 still running, whose seed the earlier part
+    # does not hold.
+    fake_trial(tmp_path / "two", "mpe", "spread_3", "MAPPG", 2, [-124.0] * 12)
+    fake_trial(tmp_path / "two", "mpe", "spread_3", "MAPPO", 0, [-130.0] * 12)
+    fake_trial(tmp_path / "two", "mpe", "spread_3", "MAPPO", 1, [-140.0] * 3, done=False)
+    assert main(["report", str(tmp_path / "two"), "--finished-only", "--add-histories",
+                 str(earlier), "--output", str(tmp_path / "merged")]) == 0
+    table = (tmp_path / "merged" / "mpe_table.md").read_text()
+    assert "**-122.0 ± 2.0** (n=3)" in table      # MAPPG: -120, -122, -124
+    assert "-130.0 ± 0.0 (n=1)" in table          # MAPPO: the rerun seed 0 alone
+    data = collect(tmp_path / "two", add_histories=[earlier])
+    assert sorted(data["mpe"]["spread_3"]["MAPPG"]) == [0, 1, 2]
+    assert data["mpe"]["spread_3"]["MAPPO"][0][1] == [-130.0] * 12
+    # A file that is not a histories CSV, or is missing, is refused with what to pass.
+    assert main(["report", str(tmp_path / "two"), "--add-histories",
+                 str(tmp_path / "committed" / "mpe_table.csv")]) == 2
+    assert "_eval_histories.csv" in capsys.readouterr().err
+    assert main(["report", str(tmp_path / "two"), "--add-histories", str(tmp_path / "no.csv")]) == 2
+    assert "No histories CSV" in capsys.readouterr().err
+
+
 def test_marl_eval_json_has_marl_evals_layout(tmp_path):
     for seed in range(2):
         fake_trial(tmp_path, "mpe", "spread_3", "MAPPG", seed, [-200.0 + i for i in range(12)])
