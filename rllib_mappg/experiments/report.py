@@ -61,6 +61,13 @@ def _lookup(result: dict, path) -> Optional[float]:
     return result
 
 
+def _trial_seed(trial_dir: Path) -> int:
+    """The seed in a trial's params.json (0 without one)."""
+    params_file = trial_dir / "params.json"
+    params = json.loads(params_file.read_text()) if params_file.is_file() else {}
+    return int(params.get("seed") or 0)
+
+
 def read_trial(trial_dir: Path, metric: str = "eval") -> Optional[Tuple[int, History]]:
     """(seed, history of ``metric``) of one Tune trial directory, or None if it has none.
 
@@ -70,8 +77,7 @@ def read_trial(trial_dir: Path, metric: str = "eval") -> Optional[Tuple[int, His
     result_file = trial_dir / "result.json"
     if not result_file.is_file():
         return None
-    params_file = trial_dir / "params.json"
-    seed = json.loads(params_file.read_text()).get("seed", 0) if params_file.is_file() else 0
+    seed = _trial_seed(trial_dir)
     # A trial restored from a checkpoint may log an iteration twice (the one it
     # reached before the interruption and its rerun): the later record wins.
     by_iteration: Dict[int, Tuple[float, float]] = {}
@@ -86,7 +92,7 @@ def read_trial(trial_dir: Path, metric: str = "eval") -> Optional[Tuple[int, His
         by_iteration[iteration] = (float(result["num_env_steps_sampled_lifetime"]), float(value))
     steps = [by_iteration[i][0] for i in sorted(by_iteration)]
     returns = [by_iteration[i][1] for i in sorted(by_iteration)]
-    return int(seed or 0), (steps, returns)
+    return seed, (steps, returns)
 
 
 def trial_finished(trial_dir: Path) -> bool:
@@ -226,9 +232,7 @@ def collect(root: Path, metric: str = "eval", finished_only: bool = False,
         out = _read_history_files(root, metric)
     taken = set()
     for trial_dir, study, _env, task, algo in described:
-        params_file = trial_dir / "params.json"
-        params = json.loads(params_file.read_text()) if params_file.is_file() else {}
-        taken.add((study, task, algo, int(params.get("seed") or 0)))
+        taken.add((study, task, algo, _trial_seed(trial_dir)))
         if finished_only and not trial_finished(trial_dir):
             print(f"report: left out unfinished trial {trial_dir}", file=sys.stderr)
             continue
