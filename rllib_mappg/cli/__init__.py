@@ -346,7 +346,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     try:
         studies = select(args.profile, tasks=args.tasks, algos=args.algos,
-                         seeds=args.seeds, timesteps=args.timesteps)
+                         seeds=args.seeds, timesteps=args.timesteps,
+                         first_seed=args.first_seed)
     except ValueError as e:
         raise CLIError(str(e))
     root = Path(args.storage_path or f"./results/{args.profile}")
@@ -456,6 +457,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--algos", nargs="+", metavar="ALGO",
                      help=f"Only these algorithms, from: {', '.join(ALGOS)}")
     rep.add_argument("--seeds", type=int, help="Seeds per cell (default: the profile's)")
+    rep.add_argument("--first-seed", type=int, default=0,
+                     help="Lowest seed of every cell (default 0): with --seeds N a cell "
+                     "runs seeds FIRST .. FIRST+N-1, e.g. the seeds an earlier part of a "
+                     "study, whose trial folders are elsewhere, did not run")
     rep.add_argument("--timesteps", type=int, help="Env steps per trial (default: the profile's)")
     rep.add_argument("--storage-path", help="Results root (default ./results/<profile>); "
                      "running again resumes unfinished cells")

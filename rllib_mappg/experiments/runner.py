@@ -86,7 +86,7 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
         results = tuner.fit()
         realign_progress_csv(restored)
         failed += _tally(results)
-    missing = sorted(set(range(study.seeds_of(algo))) - _seeds_in(experiment_dir))
+    missing = sorted(set(study.seed_list(algo)) - _seeds_in(experiment_dir))
     if not missing:
         return failed
     param_space = trial_config(study, task, algo)
@@ -143,7 +143,8 @@ def run_studies(studies: List[Study], root: Path, *, printer=None, on_ray_starte
     for study in studies:
         for task in study.tasks:
             for algo in study.algos:
-                print(f"== {study.name}: {task} / {algo} ({study.seeds_of(algo)} seeds, "
+                seeds = study.seed_list(algo)
+                print(f"== {study.name}: {task} / {algo} (seeds {seeds[0]}-{seeds[-1]}, "
                       f"{study.timesteps_of(algo, task)} env steps)", flush=True)
                 failed += run_cell(study, task, algo, root, printer=printer)
     return failed

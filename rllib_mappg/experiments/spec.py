@@ -77,7 +77,7 @@ class Study:
     Attributes:
         name: directory and report name (e.g. "mpe", "ablation").
         tasks, algos: keys of TASKS and ALGOS.
-        seeds: number of seeds (0 .. seeds-1).
+        seeds: number of seeds per cell (first_seed .. first_seed + seeds - 1).
         timesteps: env steps per trial.
         eval_interval: training iterations between greedy evaluations.
         eval_episodes: episodes per evaluation.
@@ -91,6 +91,9 @@ class Study:
             task trains ``timesteps``).
         algo_seeds: seeds by variant, where variants differ (None: every variant
             runs ``seeds``).
+        first_seed: the lowest seed of every cell (default 0). A study run in parts,
+            on machines that do not keep each other's trial folders, names the seeds
+            a part still lacks with it.
     """
 
     name: str
@@ -105,6 +108,7 @@ class Study:
     off_policy_fraction: float = 1.0
     task_timesteps: Optional[Dict[str, int]] = None
     algo_seeds: Optional[Dict[str, int]] = None
+    first_seed: int = 0
 
     def on_policy_timesteps(self, task: Optional[str] = None) -> int:
         """Env steps per on-policy trial of ``task``."""
@@ -118,8 +122,12 @@ class Study:
         return timesteps
 
     def seeds_of(self, algo: str) -> int:
-        """Seeds (0 .. n-1) of variant ``algo``."""
+        """Number of seeds of variant ``algo``."""
         return (self.algo_seeds or {}).get(algo, self.seeds)
+
+    def seed_list(self, algo: str) -> List[int]:
+        """The seeds variant ``algo`` runs, lowest first."""
+        return list(range(self.first_seed, self.first_seed + self.seeds_of(algo)))
 
 
 PROFILES: Dict[str, List[Study]] = {
@@ -169,7 +177,8 @@ PROFILES: Dict[str, List[Study]] = {
 
 
 def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[List[str]] = None,
-           seeds: Optional[int] = None, timesteps: Optional[int] = None) -> List[Study]:
+           seeds: Optional[int] = None, timesteps: Optional[int] = None,
+           first_seed: int = 0) -> List[Study]:
     """The profile's studies, narrowed or resized by command-line choices."""
     if profile not in PROFILES:
         raise ValueError(f"Unknown profile {profile!r}; choose one of {sorted(PROFILES)}.")
@@ -183,6 +192,8 @@ def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[L
         raise ValueError(f"--seeds must be >= 1, got {seeds}.")
     if timesteps is not None and timesteps < 1:
         raise ValueError(f"--timesteps must be >= 1, got {timesteps}.")
+    if first_seed < 0:
+        raise ValueError(f"--first-seed must be >= 0, got {first_seed}.")
     studies = []
     for study in PROFILES[profile]:
         study = replace(
@@ -194,6 +205,7 @@ def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[L
             # A budget or seed count named on the command line holds for every cell.
             task_timesteps=None if timesteps else study.task_timesteps,
             algo_seeds=None if seeds else study.algo_seeds,
+            first_seed=first_seed,
         )
         if study.tasks and study.algos:
             studies.append(study)
@@ -202,7 +214,8 @@ def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[L
         base = PROFILES[profile][0]
         studies.append(replace(base, name="custom", tasks=list(tasks),
                                algos=list(algos or ["MAPPG", "MAPPO"]),
-                               seeds=seeds or base.seeds, timesteps=timesteps or base.timesteps))
+                               seeds=seeds or base.seeds, timesteps=timesteps or base.timesteps,
+                               first_seed=first_seed))
     if not studies:
         having = sorted({a for study in PROFILES[profile] for a in study.algos})
         raise ValueError(

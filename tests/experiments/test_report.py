@@ -115,6 +115,13 @@ def test_profiles_and_choices_are_validated(capsys):
     assert "'laptop' profile runs none of ['MADDPG']" in capsys.readouterr().err
     (mpe,) = select("laptop", tasks=["spread_3"], algos=["MAPPO"], seeds=4)
     assert mpe.tasks == ["spread_3"] and mpe.algos == ["MAPPO"] and mpe.seeds == 4
+    assert mpe.seed_list("MAPPO") == [0, 1, 2, 3]
+    (part,) = select("table1", tasks=["spread_3"], seeds=2, first_seed=1)
+    assert part.seed_list("MAPPG") == [1, 2] and part.seed_list("MADDPG") == [1, 2]
+    (table,) = select("table1", tasks=["spread_3"], first_seed=3)
+    assert table.seed_list("MAPPO") == [3, 4, 5] and table.seed_list("MADDPG") == [3, 4]
+    assert main(["reproduce", "--first-seed", "-1"]) == 2
+    assert "--first-seed must be >= 0, got -1" in capsys.readouterr().err
     cfg = trial_config(mpe, "spread_3", "MAPPO")
     assert cfg["use_aux_phase"] is False and cfg["evaluation_config"]["explore"] is False
     (abl,) = select("paper", tasks=["walker2d_2x3"], algos=["MAPPG-NA"])
@@ -166,6 +173,15 @@ def test_smoke_reproduction_end_to_end_then_report_regenerates(tmp_path):
     assert sorted(mappo) == [0, 1, 2] and len(mappo[2][0]) == len(mappo[0][0])
     for name, text in before.items():
         assert (mappo_dir / name / "result.json").read_text() == text
+    # A later part of a study names the seeds it lacks: only seed 5 trains, and the
+    # report takes it beside seeds 0-2.
+    part = subprocess.run([str(exe), "reproduce", "--profile", "smoke", "--tasks", "spread_3",
+                           "--algos", "MAPPO", "--seeds", "1", "--first-seed", "5",
+                           "--storage-path", str(root)],
+                          capture_output=True, text=True, timeout=900, env=env)
+    assert part.returncode == 0, part.stdout[-3000:] + part.stderr[-3000:]
+    assert "seeds 5-5" in part.stdout
+    assert sorted(collect(root)["mpe"]["spread_3"]["MAPPO"]) == [0, 1, 2, 5]
 
 
 def test_two_trials_fit_on_two_cores():
