@@ -7,8 +7,13 @@ line per update; that figure is the mean team return of the update's 128 episode
 the package's ``env_runners/team_episode_return_mean``), or of PKU-MARL/HARL's
 ``examples/train.py`` with ``--log_interval 1`` (its "average episode reward" line: the
 mean return of the episodes the update finished; its "Evaluation average episode
-reward" lines go to ``--eval-csv``), writes them as one CSV (env
-steps, one column per seed) and prints, per seed and as mean over seeds, the
+reward" lines go to ``--eval-csv``). The official code's separated-policy runner (its
+Speaker-Listener script passes ``--share_policy``, which turns sharing off) prints no
+returns: give that run's ``logs/summary.json`` instead (tensorboardX's export, written
+when the run ends; agent 0's ``average_episode_rewards`` is the team return, the reward
+being shared, and its ``eval_average_episode_rewards`` the greedy evaluations).
+
+It writes them as one CSV (env steps, one column per seed) and prints, per seed and as mean over seeds, the
 9-update means around given env steps and the mean of the last 10 updates (the
 score ``rllib report`` gives this package's runs), then Welch's test against a study
 of this package.
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import re
 import statistics
 import sys
@@ -45,7 +51,9 @@ def _is_eval(line: str) -> bool:
 
 
 def read_eval(path: Path) -> Tuple[List[int], List[float]]:
-    """(env steps, evaluation return) per evaluation in a HARL log."""
+    """(env steps, evaluation return) per evaluation in a HARL or official log."""
+    if path.suffix == ".json":
+        return read_summary(path, "eval_average_episode_rewards")
     steps, rets, last = [], [], 0
     for line in path.read_text().splitlines():
         m = STEPS.search(line)
@@ -57,8 +65,22 @@ def read_eval(path: Path) -> Tuple[List[int], List[float]]:
     return steps, rets
 
 
+def read_summary(path: Path, name: str) -> Tuple[List[int], List[float]]:
+    """(env steps, value) of scalar ``name`` in an official run's ``summary.json``."""
+    # Keys are tensorboardX's "<logdir>/<tag>/<tag>"; tags are "<name>" (shared runner)
+    # or "agent<i>/<name>" (separated runner, where agent 0 stands for the team).
+    series = {k: v for k, v in json.loads(path.read_text()).items()
+              if k.endswith("/" + name) and ("/agent" not in k or "/agent0/" in k)}
+    if not series:
+        raise SystemExit(f"{path}: no {name!r} scalars (is it the official run's logs/summary.json?)")
+    points = sorted((int(step), float(value)) for _, step, value in next(iter(series.values())))
+    return [s for s, _ in points], [v for _, v in points]
+
+
 def read_log(path: Path) -> Tuple[List[int], List[float]]:
     """(env steps, team return) per update, in the order logged."""
+    if path.suffix == ".json":
+        return read_summary(path, "average_episode_rewards")
     steps, rets, pending = [], [], None
     for line in path.read_text().splitlines():
         m = STEPS.search(line)
@@ -78,7 +100,7 @@ def read_log(path: Path) -> Tuple[List[int], List[float]]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("logs", nargs="+", type=Path, help="train_mpe.py stdout logs, one per seed")
+    parser.add_argument("logs", nargs="+", type=Path, help="train_mpe.py stdout logs (or its logs/summary.json), one per seed")
     parser.add_argument("--at", type=int, nargs="*", default=[100_000, 250_000, 500_000, 750_000])
     parser.add_argument("--csv", type=Path, help="write the per-update returns here")
     parser.add_argument("--eval-csv", type=Path,

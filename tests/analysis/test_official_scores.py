@@ -1,0 +1,45 @@
+"""analysis/official_scores.py: the official code's summary.json read as its stdout log is."""
+
+import json
+import os
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(REPO, "analysis"))
+try:
+    import official_scores
+finally:
+    sys.path.remove(os.path.join(REPO, "analysis"))
+
+LOGDIR = "/x/results/MPE/simple_speaker_listener/rmappo/table1/run1/logs"
+
+
+def summary(tmp_path, scalars):
+    """A tensorboardX export: "<logdir>/<main tag>/<tag>" -> [[wall time, step, value], ...]."""
+    path = tmp_path / "seed_1.json"
+    path.write_text(json.dumps({f"{LOGDIR}/{tag}/{tag.split('/')[-1]}": rows
+                                for tag, rows in scalars.items()}))
+    return path
+
+
+def test_separated_runner_reads_agent0_and_orders_by_step(tmp_path):
+    path = summary(tmp_path, {
+        "agent0/average_episode_rewards": [[2.0, 6400, -70.0], [1.0, 3200, -80.0]],
+        "agent1/average_episode_rewards": [[1.0, 3200, 99.0], [2.0, 6400, 99.0]],
+        "agent0/eval_average_episode_rewards": [[3.0, 32000, -40.0]],
+    })
+    assert official_scores.read_log(path) == ([3200, 6400], [-80.0, -70.0])
+    assert official_scores.read_eval(path) == ([32000], [-40.0])
+
+
+def test_shared_runner_tags_have_no_agent(tmp_path):
+    path = summary(tmp_path, {"average_episode_rewards": [[1.0, 3200, -50.0]]})
+    assert official_scores.read_log(path) == ([3200], [-50.0])
+
+
+def test_summary_without_the_scalar_names_what_is_missing(tmp_path):
+    path = summary(tmp_path, {"agent0/value_loss": [[1.0, 3200, 0.1]]})
+    with pytest.raises(SystemExit, match="average_episode_rewards.*summary.json"):
+        official_scores.read_log(path)
