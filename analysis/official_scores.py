@@ -13,10 +13,10 @@ returns: give that run's ``logs/summary.json`` instead (tensorboardX's export, w
 when the run ends; agent 0's ``average_episode_rewards`` is the team return, the reward
 being shared, and its ``eval_average_episode_rewards`` the greedy evaluations).
 
-It writes them as one CSV (env steps, one column per seed) and prints, per seed and as mean over seeds, the
-9-update means around given env steps and the mean of the last 10 updates (the
-score ``rllib report`` gives this package's runs), then Welch's test against a study
-of this package.
+It writes them as one CSV (env steps, one column per seed) and prints, per seed and as
+mean over seeds, the 9-update means around given env steps and the mean of the last 10
+updates (the score ``rllib report`` gives this package's runs), the mean of the last 10
+evaluations where every run has some, then Welch's test against a study of this package.
 
 Usage (repository root):
     python analysis/official_scores.py results/parity/official_log1/seed_*.log \
@@ -137,6 +137,15 @@ def main(argv=None) -> int:
     sd = statistics.stdev(vals) if len(vals) > 1 else float("nan")
     print(f"| mean over {len(runs)} | " + " | ".join(f"{m:.1f}" for m in mean_at)
           + f" | {statistics.mean(vals):.1f} ± {sd:.1f} |")
+    evals = {p.stem: read_eval(p)[1] for p in args.logs}
+    if all(evals.values()):
+        # The paper's protocol (and rllib report's default): each run's last 10 greedy evaluations.
+        eval_scores = [last_k_mean(r, 10) for r in evals.values()]
+        print("\n| run | evaluations | last 10 evaluations |\n|---|---:|---:|")
+        for (name, r), score in zip(evals.items(), eval_scores):
+            print(f"| {name} | {len(r)} | {score:.1f} |")
+        esd = statistics.stdev(eval_scores) if len(eval_scores) > 1 else float("nan")
+        print(f"| mean over {len(evals)} | | {statistics.mean(eval_scores):.1f} ± {esd:.1f} |")
     if args.against:
         from scipy import stats as sps
 

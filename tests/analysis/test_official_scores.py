@@ -43,3 +43,14 @@ def test_summary_without_the_scalar_names_what_is_missing(tmp_path):
     path = summary(tmp_path, {"agent0/value_loss": [[1.0, 3200, 0.1]]})
     with pytest.raises(SystemExit, match="average_episode_rewards.*summary.json"):
         official_scores.read_log(path)
+
+
+def test_main_scores_last_10_evaluations(tmp_path, capsys):
+    train = [[1.0, 3200 * (i + 1), -80.0 + i] for i in range(20)]
+    evals = [[1.0, 32000 * (i + 1), float(v)] for i, v in enumerate([-90] * 5 + [-40] * 10)]
+    path = summary(tmp_path, {"agent0/average_episode_rewards": train,
+                              "agent0/eval_average_episode_rewards": evals})
+    assert official_scores.main([str(path), "--at", "32000"]) == 0
+    out = capsys.readouterr().out
+    assert "| seed_1 | 15 | -40.0 |" in out  # the 5 early -90s fall outside the last 10
+    assert "| seed_1 (to 64,000) | -71.0 | -65.5 |" in out  # 9 updates around 32k: -75..-67; last 10: -70..-61
