@@ -98,9 +98,16 @@ def read_log(path: Path) -> Tuple[List[int], List[float]]:
     return steps, rets
 
 
+def _mean_sd(values: List[float]) -> str:
+    """"mean ± std" over runs (std nan for a single run)."""
+    sd = statistics.stdev(values) if len(values) > 1 else float("nan")
+    return f"{statistics.mean(values):.1f} ± {sd:.1f}"
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("logs", nargs="+", type=Path, help="train_mpe.py stdout logs (or its logs/summary.json), one per seed")
+    parser.add_argument("logs", nargs="+", type=Path,
+                        help="train_mpe.py stdout logs (or its logs/summary.json), one per seed")
     parser.add_argument("--at", type=int, nargs="*", default=[100_000, 250_000, 500_000, 750_000])
     parser.add_argument("--csv", type=Path, help="write the per-update returns here")
     parser.add_argument("--eval-csv", type=Path,
@@ -119,13 +126,14 @@ def main(argv=None) -> int:
             first = next(iter(runs.values()))[0]
             for i, s in enumerate(first):
                 w.writerow([s, *(r[1][i] if i < len(r[1]) else "" for r in runs.values())])
+    evals = {p.stem: read_eval(p) for p in args.logs}
     if args.eval_csv:
         with args.eval_csv.open("w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["env_steps", "run", "eval_return"])
-            for p in args.logs:
-                for s, r in zip(*read_eval(p)):
-                    w.writerow([s, p.stem, r])
+            for name, (steps, rets) in evals.items():
+                for s, r in zip(steps, rets):
+                    w.writerow([s, name, r])
     scores = {name: last_k_mean(r, 10) for name, (_, r) in runs.items()}
     print("| run | " + " | ".join(f"{p:,}" for p in args.at) + " | last 10 updates |")
     print("|---|" + "---:|" * (len(args.at) + 1))
@@ -134,18 +142,15 @@ def main(argv=None) -> int:
             f"{around((steps, rets), p):.1f}" for p in args.at) + f" | {scores[name]:.1f} |")
     mean_at = [statistics.mean(around(run, p) for run in runs.values()) for p in args.at]
     vals = list(scores.values())
-    sd = statistics.stdev(vals) if len(vals) > 1 else float("nan")
     print(f"| mean over {len(runs)} | " + " | ".join(f"{m:.1f}" for m in mean_at)
-          + f" | {statistics.mean(vals):.1f} ± {sd:.1f} |")
-    evals = {p.stem: read_eval(p)[1] for p in args.logs}
-    if all(evals.values()):
+          + f" | {_mean_sd(vals)} |")
+    if all(rets for _, rets in evals.values()):
         # The paper's protocol (and rllib report's default): each run's last 10 greedy evaluations.
-        eval_scores = [last_k_mean(r, 10) for r in evals.values()]
+        eval_scores = [last_k_mean(rets, 10) for _, rets in evals.values()]
         print("\n| run | evaluations | last 10 evaluations |\n|---|---:|---:|")
-        for (name, r), score in zip(evals.items(), eval_scores):
-            print(f"| {name} | {len(r)} | {score:.1f} |")
-        esd = statistics.stdev(eval_scores) if len(eval_scores) > 1 else float("nan")
-        print(f"| mean over {len(evals)} | | {statistics.mean(eval_scores):.1f} ± {esd:.1f} |")
+        for (name, (_, rets)), score in zip(evals.items(), eval_scores):
+            print(f"| {name} | {len(rets)} | {score:.1f} |")
+        print(f"| mean over {len(evals)} | | {_mean_sd(eval_scores)} |")
     if args.against:
         from scipy import stats as sps
 
