@@ -82,7 +82,7 @@ def test_train_metric_scores_the_training_iterations(tmp_path):
     assert collect(tmp_path)["parity_mpe"]["spread_3"]["MAPPO"][0][1] == [0.0, 0.0, 0.0]
     write_report(tmp_path, tmp_path / "out", metric="train")
     # Mean of the last 10 training iterations: -198 ... -189.
-    assert "**-193.5 ± 0.0** (n=1)" in (tmp_path / "out" / "parity_mpe_table.md").read_text()
+    assert "**-193.5** (n=1)" in (tmp_path / "out" / "parity_mpe_table.md").read_text()
     with pytest.raises(ValueError, match="Unknown report metric"):
         write_report(tmp_path, metric="greedy")
 
@@ -269,7 +269,7 @@ def test_a_study_run_in_parts_adds_an_earlier_parts_histories(tmp_path, capsys):
                  str(earlier), "--output", str(tmp_path / "merged")]) == 0
     table = (tmp_path / "merged" / "mpe_table.md").read_text()
     assert "**-122.0 ± 2.0** (n=3)" in table      # MAPPG: -120, -122, -124
-    assert "-130.0 ± 0.0 (n=1)" in table          # MAPPO: the rerun seed 0 alone
+    assert "-130.0 (n=1)" in table          # MAPPO: the rerun seed 0 alone
     data = collect(tmp_path / "two", add_histories=[earlier])
     assert sorted(data["mpe"]["spread_3"]["MAPPG"]) == [0, 1, 2]
     assert data["mpe"]["spread_3"]["MAPPO"][0][1] == [-130.0] * 12
