@@ -269,7 +269,7 @@ def test_a_study_run_in_parts_adds_an_earlier_parts_histories(tmp_path, capsys):
                  str(earlier), "--output", str(tmp_path / "merged")]) == 0
     table = (tmp_path / "merged" / "mpe_table.md").read_text()
     assert "**-122.0 ± 2.0** (n=3)" in table      # MAPPG: -120, -122, -124
-    assert "-130.0 (n=1)" in table          # MAPPO: the rerun seed 0 alone
+    assert "-130.0 (n=1)" in table                # MAPPO: the rerun seed 0 alone
     data = collect(tmp_path / "two", add_histories=[earlier])
     assert sorted(data["mpe"]["spread_3"]["MAPPG"]) == [0, 1, 2]
     assert data["mpe"]["spread_3"]["MAPPO"][0][1] == [-130.0] * 12
