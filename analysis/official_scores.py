@@ -38,7 +38,7 @@ from typing import Dict, List, Tuple
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from seed_scores import around, histories_of  # noqa: E402  (this folder's scorer of our runs)
 
-from rllib_mappg.experiments.stats import last_k_mean  # noqa: E402
+from rllib_mappg.experiments.stats import format_mean_std, last_k_mean  # noqa: E402
 
 STEPS = re.compile(r"total num timesteps (\d+)/")
 # The official code's "average episode rewards is", HARL's "average episode reward is".
@@ -98,12 +98,6 @@ def read_log(path: Path) -> Tuple[List[int], List[float]]:
     return steps, rets
 
 
-def _mean_sd(values: List[float]) -> str:
-    """"mean ± std" over runs (std nan for a single run)."""
-    sd = statistics.stdev(values) if len(values) > 1 else float("nan")
-    return f"{statistics.mean(values):.1f} ± {sd:.1f}"
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("logs", nargs="+", type=Path,
@@ -143,22 +137,23 @@ def main(argv=None) -> int:
     mean_at = [statistics.mean(around(run, p) for run in runs.values()) for p in args.at]
     vals = list(scores.values())
     print(f"| mean over {len(runs)} | " + " | ".join(f"{m:.1f}" for m in mean_at)
-          + f" | {_mean_sd(vals)} |")
+          + f" | {format_mean_std(vals)} |")
     if all(rets for _, rets in evals.values()):
         # The paper's protocol (and rllib report's default): each run's last 10 greedy evaluations.
         eval_scores = [last_k_mean(rets, 10) for _, rets in evals.values()]
         print("\n| run | evaluations | last 10 evaluations |\n|---|---:|---:|")
         for (name, (_, rets)), score in zip(evals.items(), eval_scores):
             print(f"| {name} | {len(rets)} | {score:.1f} |")
-        print(f"| mean over {len(evals)} | | {_mean_sd(eval_scores)} |")
+        print(f"| mean over {len(evals)} | | {format_mean_std(eval_scores)} |")
     if args.against:
         from scipy import stats as sps
 
         ours = [last_k_mean(rets, 10) for _, rets in histories_of(args.against).values()]
-        t = sps.ttest_ind(vals, ours, equal_var=False)
-        print(f"\n{args.against}: {statistics.mean(ours):.1f} ± {statistics.stdev(ours):.1f} "
-              f"(n={len(ours)}); official {statistics.mean(vals):.1f} (n={len(vals)}); "
-              f"Welch p = {t.pvalue:.2f}")
+        # Welch's test needs two runs on each side (one run has no variance).
+        p = (f"Welch p = {sps.ttest_ind(vals, ours, equal_var=False).pvalue:.2f}"
+             if min(len(vals), len(ours)) > 1 else "no Welch test (needs >= 2 runs on each side)")
+        print(f"\n{args.against}: {format_mean_std(ours)} (n={len(ours)}); "
+              f"official {format_mean_std(vals)} (n={len(vals)}); {p}")
     return 0
 
 

@@ -37,6 +37,7 @@ from rllib_mappg.experiments.stats import (
     align,
     compare,
     confidence_band,
+    format_mean_std,
     iqm,
     last_k_mean,
     stratified_bootstrap_ci,
@@ -285,9 +286,7 @@ def study_table(tasks: Dict[str, Dict[str, Dict[int, History]]]) -> Tuple[str, L
             middle = iqm(cell.scores)
             low, high = stratified_bootstrap_ci(np.asarray(cell.scores)[:, None])
             iqm_entries.append(f"{middle:.1f} [{low:.1f}, {high:.1f}]")
-            # One seed has no spread to show: "± 0.0" would read as a measured zero.
-            text = (f"{cell.mean:.1f} ± {cell.std:.1f}" if len(cell.scores) > 1
-                    else f"{cell.mean:.1f}")
+            text = format_mean_std(cell.scores)
             if cell.best:
                 text = f"**{text}**"
             elif cell.tied_with_best:

@@ -25,6 +25,20 @@ def last_k_mean(returns: Sequence[float], k: int = LAST_K) -> float:
     return float(values[-k:].mean())
 
 
+def format_mean_std(values: Sequence[float], digits: int = 1) -> str:
+    """"mean ± std" over seeds (sample std, ddof 1); one seed prints its mean alone.
+
+    One seed has no spread to show: "± 0.0" would read as a measured zero spread and
+    "± nan" as a failure.
+    """
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return "-"
+    if values.size == 1:
+        return f"{values[0]:.{digits}f}"
+    return f"{values.mean():.{digits}f} ± {values.std(ddof=1):.{digits}f}"
+
+
 @dataclass
 class Cell:
     """One algorithm on one task: per-seed scores and their summary."""

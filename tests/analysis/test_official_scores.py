@@ -54,3 +54,4 @@ def test_main_scores_last_10_evaluations(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| seed_1 | 15 | -40.0 |" in out  # the 5 early -90s fall outside the last 10
     assert "| seed_1 (to 64,000) | -71.0 | -65.5 |" in out  # 9 updates around 32k: -75..-67; last 10: -70..-61
+    assert "| mean over 1 | | -40.0 |" in out  # one run: its mean alone, no "± nan"

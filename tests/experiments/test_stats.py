@@ -2,7 +2,13 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from rllib_mappg.experiments.stats import align, compare, confidence_band, last_k_mean
+from rllib_mappg.experiments.stats import (
+    align,
+    compare,
+    confidence_band,
+    format_mean_std,
+    last_k_mean,
+)
 
 
 def test_last_k_mean_uses_the_last_ten_evaluations():
@@ -41,6 +47,14 @@ def test_welch_p_by_hand():
 def test_single_seed_gets_no_test():
     cells = compare({"a": [1.0], "b": [2.0]})
     assert cells["b"].best and not cells["a"].tied_with_best and np.isnan(cells["a"].p_value)
+
+
+def test_format_mean_std_by_hand():
+    # -10, -12, -14: mean -12, sample std sqrt((4 + 0 + 4) / 2) = 2.
+    assert format_mean_std([-10.0, -12.0, -14.0]) == "-12.0 ± 2.0"
+    assert format_mean_std([-425.71]) == "-425.7"  # one seed: no spread to show, not "± 0.0"
+    assert format_mean_std([1.0, 2.0], digits=2) == "1.50 ± 0.71"
+    assert format_mean_std([]) == "-"
 
 
 def test_confidence_band_is_student_t_interval():
