@@ -22,7 +22,7 @@ from pathlib import Path
 from scipy import stats as sps
 
 from rllib_mappg.experiments.report import collect
-from rllib_mappg.experiments.stats import last_k_mean
+from rllib_mappg.experiments.stats import format_mean_std, last_k_mean
 
 
 def around(history, p, k=4):
@@ -33,11 +33,22 @@ def around(history, p, k=4):
 
 def histories_of(spec: str):
     """seed -> (env steps, team returns) of <study root>:<algorithm>[:<task>]."""
-    root, algo, *task = spec.split(":")
-    task = task[0] if task else "spread_3"
+    parts = spec.split(":")
+    if len(parts) not in (2, 3) or not all(parts):
+        raise SystemExit(f"{spec!r}: expected <study root>:<algorithm>[:<task>], "
+                         "e.g. results/parity/study:MAPPO:spread_3")
+    root, algo = parts[:2]
+    task = parts[2] if len(parts) == 3 else "spread_3"
+    if not Path(root).is_dir():
+        raise SystemExit(f"{spec!r}: no folder {root!r} (a study's --storage-path or a report folder)")
     # A study root can hold several studies (e.g. parity_mpe and parity_mamujoco).
     studies = collect(Path(root), metric="train", finished_only=True).values()
-    return next(tasks[task][algo] for tasks in studies if task in tasks)
+    found = {(t, a) for tasks in studies for t, algos in tasks.items() for a in algos}
+    for tasks in studies:
+        if algo in tasks.get(task, {}):
+            return tasks[task][algo]
+    raise SystemExit(f"{spec!r}: no finished {algo} trials on {task!r} under {root}; it holds "
+                     + (", ".join(f"{a}:{t}" for t, a in sorted(found)) or "no finished trials"))
 
 
 def scores(spec: str, at=None):
@@ -67,6 +78,9 @@ def write_csv(path: str, spec: str) -> None:
 
 
 def main(argv):
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0 if argv else 2
     at = None
     if argv and argv[0] == "--csv":
         write_csv(argv[1], argv[2])
@@ -79,13 +93,13 @@ def main(argv):
     groups = [(spec, scores(spec, at)) for spec in argv]
     for spec, s in groups:
         vals = list(s.values())
-        sd = statistics.stdev(vals) if len(vals) > 1 else float("nan")
         per_seed = ", ".join(f"seed {k}: {v:.1f}" for k, v in s.items())
-        print(f"{spec}: {statistics.mean(vals):.1f} +- {sd:.1f} (n={len(vals)}; {per_seed})")
-    if len(groups) == 2:
+        print(f"{spec}: {format_mean_std(vals)} (n={len(vals)}; {per_seed})")
+    if len(groups) == 2 and min(len(s) for _, s in groups) > 1:
         a, b = (list(s.values()) for _, s in groups)
         print(f"Welch p = {sps.ttest_ind(a, b, equal_var=False).pvalue:.2f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(main(sys.argv[1:]))
