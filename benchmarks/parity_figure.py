@@ -78,6 +78,9 @@ def main() -> None:
                         help="Another results root whose MAPPO curve is drawn dashed "
                              "(e.g. the study of an earlier default)")
     parser.add_argument("--previous-label", default="MAPPO, previous default")
+    parser.add_argument("--label", default="{algo}, this package",
+                        help="Legend of the results root's curves; {algo} is the algorithm "
+                             "(e.g. \"{algo}, shared actor\" where --previous is also ours)")
     parser.add_argument("--take", action="append", default=[], metavar="ALGO=ROOT",
                         help="Draw ALGO from the results root ROOT instead (repeatable)")
     parser.add_argument("--official-csv", type=Path, default=None,
@@ -117,7 +120,7 @@ def main() -> None:
     for algo, seeds in cells.items():
         steps, curves = align([h for _, h in sorted(seeds.items())])
         mean = curves.mean(axis=0)
-        ax.plot(steps, mean, label=f"{algo}, this package (n={curves.shape[0]})")
+        ax.plot(steps, mean, label=f"{args.label.format(algo=algo)} (n={curves.shape[0]})")
         ax.fill_between(steps, curves.min(axis=0), curves.max(axis=0), alpha=0.2)
         for point in points:
             table.setdefault(point, {})[algo] = window_mean(steps, mean, point)
