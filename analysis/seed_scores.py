@@ -43,10 +43,10 @@ def histories_of(spec: str):
         raise SystemExit(f"{spec!r}: no folder {root!r} (a study's --storage-path or a report folder)")
     # A study root can hold several studies (e.g. parity_mpe and parity_mamujoco).
     studies = collect(Path(root), metric="train", finished_only=True).values()
-    found = {(t, a) for tasks in studies for t, algos in tasks.items() for a in algos}
     for tasks in studies:
         if algo in tasks.get(task, {}):
             return tasks[task][algo]
+    found = {(t, a) for tasks in studies for t, algos in tasks.items() for a in algos}
     raise SystemExit(f"{spec!r}: no finished {algo} trials on {task!r} under {root}; it holds "
                      + (", ".join(f"{a}:{t}" for t, a in sorted(found)) or "no finished trials"))
 
