@@ -11,6 +11,8 @@ import json
 import os
 import statistics
 
+from rllib_mappg.experiments.stats import window_mean
+
 # The data: results/maddpg/ of the repository.
 HERE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "maddpg")
 POINTS = (100_000, 150_000, 200_000, 250_000, 300_000)
@@ -38,12 +40,6 @@ def rows_of(run_dir):
     return rows
 
 
-def around(rows, steps, k=4):
-    i = min(range(len(rows)), key=lambda j: abs(rows[j]["env_steps"] - steps))
-    window = rows[max(0, i - k):i + k + 1]
-    return statistics.mean(r["team_return"] for r in window)
-
-
 def main():
     summary = {}
     for run_dir in sorted(glob.glob(os.path.join(HERE, "spread3_300k_s*"))):
@@ -61,7 +57,7 @@ def main():
             "iterations": len(rows),
             "first10": statistics.mean(rets[:10]),
             "last10": statistics.mean(rets[-10:]),
-            "points": {p: around(rows, p) for p in POINTS},
+            "points": {p: window_mean([r["env_steps"] for r in rows], [r["team_return"] for r in rows], p) for p in POINTS},
             "median_updates_per_s": statistics.median(r["updates_per_s"] for r in rows[1:]),
         }
     for seed, s in summary.items():

@@ -7,6 +7,8 @@ import csv
 import statistics
 from pathlib import Path
 
+from rllib_mappg.experiments.stats import window_mean
+
 # The data: results/multi_learner/ of the repository.
 HERE = Path(__file__).resolve().parent.parent / "results" / "multi_learner"
 KEY = "env_runners/team_episode_return_mean"
@@ -19,16 +21,11 @@ def curve(run: str):
             [float(r[KEY]) for r in rows], rows)
 
 
-def around(steps, rets, point, k=4):
-    i = min(range(len(steps)), key=lambda j: abs(steps[j] - point))
-    return statistics.mean(rets[max(0, i - k):i + k + 1])
-
-
 runs = {"1 learner": curve("nl0"), "2 learners": curve("nl2")}
 points = [50_000, 100_000, 200_000, 300_000]
 print("| run | " + " | ".join(f"{p // 1000}k" for p in points) + " | last 10 | aux phases |")
 print("|---|" + "---:|" * (len(points) + 2))
 for name, (steps, rets, rows) in runs.items():
     aux = sum(float(r["mappg/aux_phase_ran"]) for r in rows)
-    print(f"| {name} | " + " | ".join(f"{around(steps, rets, p):.1f}" for p in points)
+    print(f"| {name} | " + " | ".join(f"{window_mean(steps, rets, p):.1f}" for p in points)
           + f" | {statistics.mean(rets[-10:]):.1f} | {aux:.0f} |")

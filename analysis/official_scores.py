@@ -36,9 +36,9 @@ from pathlib import Path
 from typing import Dict, List, Tuple
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from seed_scores import around, histories_of  # noqa: E402  (this folder's scorer of our runs)
+from seed_scores import histories_of  # noqa: E402  (this folder's scorer of our runs)
 
-from rllib_mappg.experiments.stats import format_mean_std, last_k_mean  # noqa: E402
+from rllib_mappg.experiments.stats import format_mean_std, last_k_mean, window_mean  # noqa: E402
 
 STEPS = re.compile(r"total num timesteps (\d+)/")
 # The official code's "average episode rewards is", HARL's "average episode reward is".
@@ -133,8 +133,8 @@ def main(argv=None) -> int:
     print("|---|" + "---:|" * (len(args.at) + 1))
     for name, (steps, rets) in runs.items():
         print(f"| {name} (to {steps[-1]:,}) | " + " | ".join(
-            f"{around((steps, rets), p):.1f}" for p in args.at) + f" | {scores[name]:.1f} |")
-    mean_at = [statistics.mean(around(run, p) for run in runs.values()) for p in args.at]
+            f"{window_mean(steps, rets, p):.1f}" for p in args.at) + f" | {scores[name]:.1f} |")
+    mean_at = [statistics.mean(window_mean(*run, p) for run in runs.values()) for p in args.at]
     vals = list(scores.values())
     print(f"| mean over {len(runs)} | " + " | ".join(f"{m:.1f}" for m in mean_at)
           + f" | {format_mean_std(vals)} |")

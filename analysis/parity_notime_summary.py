@@ -14,16 +14,10 @@ from pathlib import Path
 from scipy import stats as sps
 
 from rllib_mappg.experiments.report import collect, read_trial
-from rllib_mappg.experiments.stats import last_k_mean
+from rllib_mappg.experiments.stats import last_k_mean, window_mean
 
 ROOT = Path(__file__).resolve().parents[1]
 POINTS = (100_000, 250_000, 500_000, 750_000, 1_000_000)
-
-
-def around(history, p, k=4):
-    steps, rets = history
-    i = min(range(len(steps)), key=lambda j: abs(steps[j] - p))
-    return statistics.mean(rets[max(0, i - k):i + k + 1])
 
 
 def main():
@@ -36,7 +30,7 @@ def main():
     study = next(iter(collect(ROOT / "results/parity/study_rcritic", metric="train").values()))
     base = {s: h for s, h in study["spread_3"]["MAPPO"].items() if s in runs}
     for name, group in (("no time feature", runs), ("study (time_in_state)", base)):
-        pts = " / ".join(f"{statistics.mean(around(h, p) for h in group.values()):.1f}" for p in POINTS)
+        pts = " / ".join(f"{statistics.mean(window_mean(*h, p) for h in group.values()):.1f}" for p in POINTS)
         done = {s: h for s, h in group.items() if h[0][-1] >= 0.99e6}
         scores = {s: round(last_k_mean(h[1]), 1) for s, h in sorted(done.items())}
         mean = statistics.mean(scores.values()) if scores else float("nan")

@@ -2,7 +2,7 @@
 
 Usage: python analysis/parity_rerun_compare.py
 """
-import csv, glob, os, sys
+import csv, glob, os
 
 os.chdir(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "parity"))
 pairs = {"MAPPO": ("study_rcritic/parity_mpe/spread_3/MAPPO/*seed=0*/progress.csv", "rerun_issue12/MAPPO/*/spread_3/MAPPO/*/progress.csv"),

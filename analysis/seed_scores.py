@@ -15,6 +15,7 @@ scores are its means around the last of those points (for runs longer than the
 comparison).
 """
 
+import math
 import statistics
 import sys
 from pathlib import Path
@@ -22,13 +23,7 @@ from pathlib import Path
 from scipy import stats as sps
 
 from rllib_mappg.experiments.report import collect
-from rllib_mappg.experiments.stats import format_mean_std, last_k_mean
-
-
-def around(history, p, k=4):
-    steps, rets = history
-    i = min(range(len(steps)), key=lambda j: abs(steps[j] - p))
-    return statistics.mean(rets[max(0, i - k):i + k + 1])
+from rllib_mappg.experiments.stats import format_mean_std, last_k_mean, window_mean
 
 
 def histories_of(spec: str):
@@ -54,10 +49,14 @@ def histories_of(spec: str):
 def scores(spec: str, at=None):
     histories = histories_of(spec)
     if at:
+        for seed, (steps, _) in sorted(histories.items()):
+            if math.isnan(window_mean(steps, steps, max(at))):
+                raise SystemExit(f"{spec}: seed {seed} ends at {steps[-1]:,.0f} env steps, before "
+                                 f"--at {max(at)}; ask only for points its runs reach")
         for p in at:
-            vals = [around(h, p) for h in histories.values()]
+            vals = [window_mean(*h, p) for h in histories.values()]
             print(f"{spec} around {p}: {statistics.mean(vals):.1f} ({', '.join(f'{v:.1f}' for v in vals)})")
-        return {seed: around(h, at[-1]) for seed, h in sorted(histories.items())}
+        return {seed: window_mean(*h, at[-1]) for seed, h in sorted(histories.items())}
     return {seed: last_k_mean(h[1]) for seed, h in sorted(histories.items())}
 
 

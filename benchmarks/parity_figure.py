@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from rllib_mappg.experiments.report import collect
-from rllib_mappg.experiments.stats import align
+from rllib_mappg.experiments.stats import align, window_mean
 
 #: Official MAPPO (marlbenchmark/on-policy, train_mpe_spread.sh settings, unpatched),
 #: measured on a 2-core machine: env steps -> (seed 1, seed 2) logged team return.
@@ -53,11 +53,8 @@ def official_curves(path: Path):
     return steps, np.array([[float(v) for v in r[1:]] for r in body]).T
 
 
-def window_mean(steps, curve, point: int, k: int = 4) -> float:
-    """Mean of ``curve`` over the 2k+1 iterations around ``point`` env steps (the
-    parity issue's 9-iteration means)."""
-    i = int(np.argmin(np.abs(np.asarray(steps) - point)))
-    return float(np.mean(curve[max(0, i - k): i + k + 1]))
+def _cell(value: float) -> str:
+    return "-" if np.isnan(value) else f"{value:.1f}"
 
 
 def task_cells(root: Path, study: str, task: str = "spread_3"):
@@ -134,7 +131,8 @@ def main() -> None:
         ax.plot(xs, [official[p] for p in xs], "ko", label=f"{peer} (mean of 2 seeds)")
     # The first built-in point is a single update: plotted only.
     for point in (xs[1:] if args.at is None else xs):
-        row = " | ".join(f"{table[point].get(a, float('nan')):.1f}" for a in cells)
+        # "-": a run that stopped before this point (window_mean's NaN).
+        row = " | ".join(_cell(table[point].get(a, float("nan"))) for a in cells)
         print(f"| {point:,} | {official[point]:.1f} | {row} |")
     ax.set_xlabel("env steps")
     ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))

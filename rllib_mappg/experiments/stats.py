@@ -25,6 +25,26 @@ def last_k_mean(returns: Sequence[float], k: int = LAST_K) -> float:
     return float(values[-k:].mean())
 
 
+def window_mean(steps: Sequence[float], values: Sequence[float], point: float,
+                k: int = 4) -> float:
+    """Mean of ``values`` over the 2k+1 iterations (default 9) around the one nearest
+    ``point`` env steps: the studies' "9-iteration means around" a budget.
+
+    NaN where ``point`` lies beyond the logged range by more than one iteration's
+    spacing (the median step between iterations): a run that stopped at 400k has no
+    value at 2M, and the nearest iteration would pass its last one off as one.
+    """
+    steps = np.asarray(steps, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if steps.size == 0:
+        return float("nan")
+    spacing = float(np.median(np.diff(steps))) if steps.size > 1 else 0.0
+    if point < steps[0] - spacing or point > steps[-1] + spacing:
+        return float("nan")
+    i = int(np.argmin(np.abs(steps - point)))
+    return float(values[max(0, i - k):i + k + 1].mean())
+
+
 def format_mean_std(values: Sequence[float], digits: int = 1) -> str:
     """"mean ± std" over seeds (sample std, ddof 1); one seed prints its mean alone.
 

@@ -8,6 +8,7 @@ from rllib_mappg.experiments.stats import (
     confidence_band,
     format_mean_std,
     last_k_mean,
+    window_mean,
 )
 
 
@@ -55,6 +56,20 @@ def test_format_mean_std_by_hand():
     assert format_mean_std([-425.71]) == "-425.7"  # one seed: no spread to show, not "± 0.0"
     assert format_mean_std([1.0, 2.0], digits=2) == "1.50 ± 0.71"
     assert format_mean_std([]) == "-"
+
+
+def test_window_mean_by_hand_and_nan_past_the_run():
+    steps = [1000 * (i + 1) for i in range(20)]  # 1k..20k, one iteration per 1k
+    values = [float(i) for i in range(20)]
+    assert window_mean(steps, values, 10_000) == pytest.approx(np.mean(range(5, 14)))  # 9 around index 9
+    assert window_mean(steps, values, 10_400) == pytest.approx(np.mean(range(5, 14)))  # nearest is 10k
+    assert window_mean(steps, values, 1_000) == pytest.approx(np.mean(range(0, 5)))    # clipped at the start
+    assert window_mean(steps, values, 20_900) == pytest.approx(np.mean(range(15, 20)))  # within one spacing
+    assert window_mean(steps, values, 2, k=0) == 0.0
+    # Past the last iteration by more than one spacing: no value, not the last one.
+    assert np.isnan(window_mean(steps, values, 22_000))
+    assert np.isnan(window_mean(steps[:4], values[:4], 2_000_000))
+    assert np.isnan(window_mean([], [], 1_000))
 
 
 def test_confidence_band_is_student_t_interval():
