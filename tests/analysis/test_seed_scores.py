@@ -51,3 +51,13 @@ def test_a_wrong_spec_says_what_to_change(tmp_path, spec, message):
 def test_help_prints_the_usage(capsys):
     assert seed_scores.main(["--help"]) == 0
     assert "<study root>:<algorithm>[:<task>]" in capsys.readouterr().out
+
+
+def test_at_points_are_9_iteration_means_and_a_short_seed_is_named(tmp_path, capsys):
+    root = report_folder(tmp_path, {0: [float(i) for i in range(20)], 1: [1.0] * 5})
+    with pytest.raises(SystemExit, match="seed 1 ends at 5,000 env steps, before --at 10000"):
+        seed_scores.main(["--at", "10000", f"{root}:MAPPO:walker2d_2x3"])
+    root = report_folder(tmp_path, {0: [float(i) for i in range(20)]})
+    seed_scores.main(["--at", "10000", f"{root}:MAPPO:walker2d_2x3"])
+    # iterations 10k (index 9) +- 4: values 5..13, mean 9
+    assert "around 10000: 9.0" in capsys.readouterr().out
