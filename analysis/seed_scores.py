@@ -49,8 +49,8 @@ def histories_of(spec: str):
 def scores(spec: str, at=None):
     histories = histories_of(spec)
     if at:
-        for seed, (steps, _) in sorted(histories.items()):
-            if math.isnan(window_mean(steps, steps, max(at))):
+        for seed, (steps, rets) in sorted(histories.items()):
+            if math.isnan(window_mean(steps, rets, max(at))):
                 raise SystemExit(f"{spec}: seed {seed} ends at {steps[-1]:,.0f} env steps, before "
                                  f"--at {max(at)}; ask only for points its runs reach")
         for p in at:
