@@ -53,11 +53,12 @@ def main():
             w.writeheader()
             w.writerows(rows)
         rets = [r["team_return"] for r in rows]
+        steps = [r["env_steps"] for r in rows]
         summary[seed] = {
             "iterations": len(rows),
             "first10": statistics.mean(rets[:10]),
             "last10": statistics.mean(rets[-10:]),
-            "points": {p: window_mean([r["env_steps"] for r in rows], [r["team_return"] for r in rows], p) for p in POINTS},
+            "points": {p: window_mean(steps, rets, p) for p in POINTS},
             "median_updates_per_s": statistics.median(r["updates_per_s"] for r in rows[1:]),
         }
     for seed, s in summary.items():

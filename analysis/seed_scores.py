@@ -49,14 +49,16 @@ def histories_of(spec: str):
 def scores(spec: str, at=None):
     histories = histories_of(spec)
     if at:
-        for seed, (steps, rets) in sorted(histories.items()):
-            if math.isnan(window_mean(steps, rets, max(at))):
+        means = {p: {seed: window_mean(*h, p) for seed, h in sorted(histories.items())} for p in at}
+        for seed, (steps, _) in sorted(histories.items()):
+            short = [p for p in at if math.isnan(means[p][seed])]
+            if short:
                 raise SystemExit(f"{spec}: seed {seed} ends at {steps[-1]:,.0f} env steps, before "
-                                 f"--at {max(at)}; ask only for points its runs reach")
-        for p in at:
-            vals = [window_mean(*h, p) for h in histories.values()]
+                                 f"--at {max(short)}; ask only for points its runs reach")
+        for p, by_seed in means.items():
+            vals = list(by_seed.values())
             print(f"{spec} around {p}: {statistics.mean(vals):.1f} ({', '.join(f'{v:.1f}' for v in vals)})")
-        return {seed: window_mean(*h, at[-1]) for seed, h in sorted(histories.items())}
+        return means[at[-1]]
     return {seed: last_k_mean(h[1]) for seed, h in sorted(histories.items())}
 
 
