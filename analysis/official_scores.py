@@ -38,7 +38,7 @@ from typing import Dict, List, Tuple
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from seed_scores import histories_of  # noqa: E402  (this folder's scorer of our runs)
 
-from rllib_mappg.experiments.stats import format_mean_std, last_k_mean, window_mean  # noqa: E402
+from rllib_mappg.experiments.stats import format_cell, format_mean_std, last_k_mean, window_mean  # noqa: E402
 
 STEPS = re.compile(r"total num timesteps (\d+)/")
 # The official code's "average episode rewards is", HARL's "average episode reward is".
@@ -133,10 +133,11 @@ def main(argv=None) -> int:
     print("|---|" + "---:|" * (len(args.at) + 1))
     for name, (steps, rets) in runs.items():
         print(f"| {name} (to {steps[-1]:,}) | " + " | ".join(
-            f"{window_mean(steps, rets, p):.1f}" for p in args.at) + f" | {scores[name]:.1f} |")
+            format_cell(window_mean(steps, rets, p)) for p in args.at) + f" | {scores[name]:.1f} |")
     mean_at = [statistics.mean(window_mean(*run, p) for run in runs.values()) for p in args.at]
     vals = list(scores.values())
-    print(f"| mean over {len(runs)} | " + " | ".join(f"{m:.1f}" for m in mean_at)
+    # "-" in the mean row too where any run stops short of the point.
+    print(f"| mean over {len(runs)} | " + " | ".join(format_cell(m) for m in mean_at)
           + f" | {format_mean_std(vals)} |")
     if all(rets for _, rets in evals.values()):
         # The paper's protocol (and rllib report's default): each run's last 10 greedy evaluations.

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from rllib_mappg.experiments.report import collect
-from rllib_mappg.experiments.stats import align, window_mean
+from rllib_mappg.experiments.stats import align, format_cell, window_mean
 
 #: Official MAPPO (marlbenchmark/on-policy, train_mpe_spread.sh settings, unpatched),
 #: measured on a 2-core machine: env steps -> (seed 1, seed 2) logged team return.
@@ -51,10 +51,6 @@ def official_curves(path: Path):
     body = [r for r in rows[1:] if all(v != "" for v in r)]
     steps = np.array([int(r[0]) for r in body])
     return steps, np.array([[float(v) for v in r[1:]] for r in body]).T
-
-
-def _cell(value: float) -> str:
-    return "-" if np.isnan(value) else f"{value:.1f}"
 
 
 def task_cells(root: Path, study: str, task: str = "spread_3"):
@@ -132,7 +128,7 @@ def main() -> None:
     # The first built-in point is a single update: plotted only.
     for point in (xs[1:] if args.at is None else xs):
         # "-": a run that stopped before this point (window_mean's NaN).
-        row = " | ".join(_cell(table[point].get(a, float("nan"))) for a in cells)
+        row = " | ".join(format_cell(table[point].get(a, float("nan"))) for a in cells)
         print(f"| {point:,} | {official[point]:.1f} | {row} |")
     ax.set_xlabel("env steps")
     ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))

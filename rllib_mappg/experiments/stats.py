@@ -45,6 +45,14 @@ def window_mean(steps: Sequence[float], values: Sequence[float], point: float,
     return float(values[max(0, i - k):i + k + 1].mean())
 
 
+def format_cell(value: float, digits: int = 1) -> str:
+    """One table cell: the value, or "-" where it is NaN (``window_mean`` past a run's end).
+
+    "nan" in a results table reads as a failed computation; "-" says "no value here".
+    """
+    return "-" if np.isnan(value) else f"{value:.{digits}f}"
+
+
 def format_mean_std(values: Sequence[float], digits: int = 1) -> str:
     """"mean ± std" over seeds (sample std, ddof 1); one seed prints its mean alone.
 

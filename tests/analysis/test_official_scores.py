@@ -55,3 +55,16 @@ def test_main_scores_last_10_evaluations(tmp_path, capsys):
     assert "| seed_1 | 15 | -40.0 |" in out  # the 5 early -90s fall outside the last 10
     assert "| seed_1 (to 64,000) | -71.0 | -65.5 |" in out  # 9 updates around 32k: -75..-67; last 10: -70..-61
     assert "| mean over 1 | | -40.0 |" in out  # one run: its mean alone, no "± nan"
+
+
+def test_main_prints_a_dash_past_the_runs_end(tmp_path, capsys):
+    # A run that stopped at 64k has no value at 1M: "-" in its row and in the mean row.
+    train = [[1.0, 3200 * (i + 1), -80.0 + i] for i in range(20)]
+    evals = [[1.0, 32000, -40.0]]
+    path = summary(tmp_path, {"agent0/average_episode_rewards": train,
+                              "agent0/eval_average_episode_rewards": evals})
+    assert official_scores.main([str(path), "--at", "32000", "1000000"]) == 0
+    out = capsys.readouterr().out
+    assert "| seed_1 (to 64,000) | -71.0 | - | -65.5 |" in out
+    assert "| mean over 1 | -71.0 | - | -65.5 |" in out
+    assert "nan" not in out
