@@ -53,6 +53,10 @@ def official_curves(path: Path):
     return steps, np.array([[float(v) for v in r[1:]] for r in body]).T
 
 
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 def task_cells(root: Path, study: str, task: str = "spread_3"):
     """algorithm -> seed -> (env steps, training team returns) of ``task`` under ``root``."""
     return collect(root, metric="train", finished_only=True)[study][task]
@@ -105,9 +109,9 @@ def main() -> None:
                 label=f"{peer}, every update (n={o_curves.shape[0]})")
         ax.fill_between(o_steps, o_curves.min(axis=0), o_curves.max(axis=0), color="black", alpha=0.1)
         official = {point: window_mean(o_steps, o_mean, point) for point in points}
-        official_label = f"{peer} ({o_curves.shape[0]} seeds, 9 updates)"
+        official_label = f"{peer} ({_seeds(o_curves.shape[0])}, 9 updates)"
     print(f"| env steps | {official_label} | "
-          + " | ".join(f"{a} ({len(c)} seeds)" for a, c in cells.items()) + " |")
+          + " | ".join(f"{a} ({_seeds(len(c))})" for a, c in cells.items()) + " |")
     print("|---:|---:|" + "---:|" * len(cells))
     table = {}
     for algo, seeds in cells.items():
