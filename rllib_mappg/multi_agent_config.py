@@ -71,6 +71,10 @@ class MultiAgentEnvConfigMixin:
     call them.
     """
 
+    #: Whether the algorithm's actors serve ``MultiDiscrete`` actions (MADDPG's
+    #: Gumbel-softmax actor does not).
+    serves_multi_discrete_actions = True
+
     def _set_centralised_critic_defaults(self) -> None:
         """The defaults MAPPG/MAPPO and MADDPG share: global-norm clipping at 10, one
         iteration's sample split evenly over two runners (one per core) x 32 envs,
@@ -268,6 +272,13 @@ class MultiAgentEnvConfigMixin:
                 )
         for aid, space in act_spaces.items():
             check_action_space(space, aid, f"env {self.env!r}")
+            if isinstance(space, gym.spaces.MultiDiscrete) and not self.serves_multi_discrete_actions:
+                raise ValueError(
+                    f"{algo} serves Discrete and Box actions only; agent {aid!r} of env "
+                    f"{self.env!r} has {space}. For MPE, leave env_config['factored_actions'] "
+                    "unset (one Discrete over every move and word); for another env, give "
+                    "the agent one Discrete over all combinations."
+                )
         self._check_resources(obs_spaces, env_bytes)
         return agents, obs_spaces, act_spaces
 

@@ -86,11 +86,21 @@ class EnvOutputError(ValueError):
 def check_action_space(space: gym.Space, agent: str, env_name: str = "the env") -> None:
     """Raise ValueError unless MAPPG's actor can act in ``space``.
 
-    The actor has a categorical policy for ``Discrete`` spaces starting at 0 and a
-    diagonal Gaussian policy for ``Box`` spaces; nothing else.
+    The actor has a categorical policy for ``Discrete`` spaces starting at 0, one
+    independent categorical per entry for one-dimensional ``MultiDiscrete`` spaces
+    starting at 0, and a diagonal Gaussian policy for ``Box`` spaces; nothing else.
     """
     if isinstance(space, gym.spaces.Box):
         return
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        if space.nvec.ndim == 1 and not np.any(space.start):
+            return
+        raise ValueError(
+            f"Agent {agent!r} of {env_name} has action space {space}: MAPPG's actor serves "
+            f"a MultiDiscrete of one dimension starting at 0 (one categorical per entry). "
+            f"Flatten it to MultiDiscrete({space.nvec.reshape(-1).tolist()}) and shift "
+            f"the actions inside the env."
+        )
     if isinstance(space, gym.spaces.Discrete):
         if int(space.start) == 0:
             return
@@ -101,10 +111,10 @@ def check_action_space(space: gym.Space, agent: str, env_name: str = "the env") 
         )
     raise ValueError(
         f"Agent {agent!r} of {env_name} has action space {space}, which MAPPG's actor "
-        "cannot serve: it supports only Discrete (categorical policy) and Box (Gaussian "
-        "policy) action spaces. Give every agent a Discrete or a Box action space, e.g. "
-        "one Discrete over all combinations of a MultiDiscrete/MultiBinary action, or a "
-        "Box whose entries the env rounds or thresholds."
+        "cannot serve: it supports only Discrete and MultiDiscrete (categorical "
+        "policies) and Box (Gaussian policy) action spaces. Give every agent one of "
+        "them, e.g. a MultiDiscrete([2] * n) for a MultiBinary(n) action, or a Box "
+        "whose entries the env rounds or thresholds."
     )
 
 

@@ -100,7 +100,12 @@ from typing import Any
 import numpy as np
 
 from rllib_mappg.envs.base import COMMON_CONFIG_DEFAULTS, GlobalStateMultiAgentEnv, check_config_keys
-from rllib_mappg.envs.vector_mpe import VectorMPEParallel, VectorMPEWorld, mpe_action_indices
+from rllib_mappg.envs.vector_mpe import (
+    VectorMPEParallel,
+    VectorMPEWorld,
+    factored_action_spaces,
+    mpe_action_indices,
+)
 
 __all__ = ["MPEEnv", "MPE_SCENARIOS", "MPE_VARIANTS", "MPE_BACKENDS", "make_raw_mpe", "MPEParallel",
            "parse_mpe_config", "make_vector_mpe_world"]
@@ -134,6 +139,7 @@ _DEFAULTS: dict[str, Any] = {
     "variant": "original",
     "backend": "numpy",
     "render_mode": None,
+    "factored_actions": False,
     **COMMON_CONFIG_DEFAULTS,
 }
 
@@ -253,20 +259,25 @@ class MPEParallel:
     are set on the cycle's last agent, and earlier agents' rewards are cleared.
     """
 
-    def __init__(self, raw: Any) -> None:
+    def __init__(self, raw: Any, factored_actions: bool = False) -> None:
         self.raw = raw
         self.possible_agents: list[str] = list(raw.possible_agents)
         self.agents: list[str] = []
         self.metadata = raw.metadata
         self.state_space = raw.state_space
         self._n_actions = {a: int(raw.action_space(a).n) for a in self.possible_agents}
+        agents = raw.world.agents
+        self._factored = (factored_action_spaces(self._n_actions, [a.movable for a in agents],
+                                                 [a.silent for a in agents])
+                          if factored_actions else {})
+        self._n_moves = {a: int(sp.nvec[0]) for a, sp in self._factored.items()}
         self._last_obs: list[np.ndarray] = []
 
     def observation_space(self, agent: str) -> Any:
         return self.raw.observation_space(agent)
 
     def action_space(self, agent: str) -> Any:
-        return self.raw.action_space(agent)
+        return self._factored.get(agent, self.raw.action_space(agent))
 
     def _observe_all(self) -> dict[str, np.ndarray]:
         observe = self.raw.observe
@@ -285,7 +296,7 @@ class MPEParallel:
             raise RuntimeError("MPE episode is over; call reset() first.")
         # Validate every action before stepping any agent: a failure half-way
         # through the AEC cycle would leave the world in a partial step.
-        acts = mpe_action_indices(actions, self.possible_agents, self._n_actions)
+        acts = mpe_action_indices(actions, self.possible_agents, self._n_actions, self._n_moves)
         for act in acts:
             raw.step(act)
         obs = self._observe_all()
@@ -353,8 +364,9 @@ def parse_mpe_config(env_config: Mapping[str, Any] | None) -> dict[str, Any]:
             )
         n = fixed_n
     cfg["N"] = n
-    if not isinstance(cfg["dynamic_rescaling"], (bool, np.bool_)):
-        raise ValueError(f"env_config['dynamic_rescaling'] must be a bool, got {cfg['dynamic_rescaling']!r}.")
+    for key in ("dynamic_rescaling", "factored_actions"):
+        if not isinstance(cfg[key], (bool, np.bool_)):
+            raise ValueError(f"env_config['{key}'] must be a bool, got {cfg[key]!r}.")
 
     max_cycles = cfg["max_cycles"]
     if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1:
@@ -394,7 +406,8 @@ class MPEEnv(GlobalStateMultiAgentEnv):
 
     See the module docstring for every choice and the measured random-policy
     returns. Observations are ``{"obs", "state"}`` dicts (see
-    :class:`GlobalStateMultiAgentEnv`); actions are ``Discrete``.
+    :class:`GlobalStateMultiAgentEnv`); actions are ``Discrete`` (``MultiDiscrete``
+    for Reference's agents with ``factored_actions``).
 
     env_config keys (unknown keys raise ValueError):
         scenario (str, default "simple_spread_v3"): one of "simple_spread_v3",
@@ -428,6 +441,12 @@ class MPEEnv(GlobalStateMultiAgentEnv):
         render_mode (str, default None): "rgb_array" makes ``render()`` return the
             current frame, uint8 [700, 700, 3] (``rllib evaluate --video``); None:
             no frames. Both backends.
+        factored_actions (bool, default False): an agent that both moves and speaks
+            (Reference's two) acts with ``MultiDiscrete([5, 10])``, a move and a word
+            from two independent categoricals, as the official MAPPO's MPE gives it;
+            False: mpe2's one ``Discrete(50)`` over every (move, word) pair. Both
+            backends; the other scenarios' agents only move or only speak, so it
+            changes nothing there. MAPPG and MAPPO serve it, MADDPG does not.
 
     Args:
         env_config: the keys above.
@@ -460,7 +479,8 @@ class MPEEnv(GlobalStateMultiAgentEnv):
                     f"env_config asks for {asked}: build the world from the same env_config "
                     "(rllib_mappg.envs.mpe.make_vector_mpe_world)."
                 )
-            par_env: Any = VectorMPEParallel(world, index, render_mode=cfg["render_mode"])
+            par_env: Any = VectorMPEParallel(world, index, render_mode=cfg["render_mode"],
+                                             factored_actions=cfg["factored_actions"])
         else:
             if vector_world is not None:
                 raise ValueError("vector_world needs env_config['backend'] = 'numpy'.")
@@ -472,7 +492,7 @@ class MPEEnv(GlobalStateMultiAgentEnv):
                 dynamic_rescaling=bool(cfg["dynamic_rescaling"]),
                 variant=variant,
                 render_mode=cfg["render_mode"],
-            ))
+            ), factored_actions=cfg["factored_actions"])
         super().__init__(
             par_env,
             pad_observations=cfg["pad_observations"],

@@ -43,7 +43,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
 
-__all__ = ["VectorMPEWorld", "VectorMPEParallel", "VECTOR_MPE_SCENARIOS", "mpe_action_indices"]
+__all__ = ["VectorMPEWorld", "VectorMPEParallel", "VECTOR_MPE_SCENARIOS", "mpe_action_indices",
+           "factored_action_spaces"]
 
 VECTOR_MPE_SCENARIOS = ("simple_spread_v3", "simple_speaker_listener_v4", "simple_reference_v3")
 
@@ -354,24 +355,53 @@ class VectorMPEWorld:
         self.t[index] = int(raw_env.steps)
 
 
+def factored_action_spaces(n_actions: Mapping[str, int], movable: Sequence[bool],
+                           silent: Sequence[bool]) -> dict[str, gym.spaces.MultiDiscrete]:
+    """``MultiDiscrete([5 moves, n // 5 words])`` for each agent that both moves and speaks.
+
+    The official MAPPO's MPE (marlbenchmark/on-policy) gives such an agent (Reference's)
+    two independent categoricals, where mpe2 gives one Discrete over every (move, word)
+    pair; agents that only move or only speak keep their Discrete space.
+    """
+    return {a: gym.spaces.MultiDiscrete([_N_MOVES, n // _N_MOVES])
+            for (a, n), mov, sil in zip(n_actions.items(), movable, silent) if mov and not sil}
+
+
 def mpe_action_indices(actions: Mapping[str, Any], agents: Sequence[str],
-                       n_actions: Mapping[str, int]) -> list[int]:
+                       n_actions: Mapping[str, int],
+                       n_moves: Mapping[str, int] | None = None) -> list[int]:
     """Every agent's discrete action as an int, in ``agents`` order.
 
+    Agents in ``n_moves`` act with a (move, word) pair (their ``MultiDiscrete`` space,
+    :func:`factored_action_spaces`), turned into mpe2's index ``move + n_moves * word``
+    (the decoding of mpe2's ``SimpleEnv._execute_world_step``).
+
     Raises:
-        ValueError: an agent has no action, or its action is outside its Discrete space.
+        ValueError: an agent has no action, or its action is outside its action space.
     """
     out = []
+    n_moves = n_moves or {}
     for agent in agents:
         try:
-            act = int(actions[agent])
+            act = actions[agent]
         except KeyError:
             raise ValueError(
                 f"Missing action for agent {agent!r}; all agents act every step "
                 f"(got actions for {sorted(actions)})."
             ) from None
-        if not 0 <= act < n_actions[agent]:
-            raise ValueError(f"Action {act} of agent {agent!r} is outside Discrete({n_actions[agent]}).")
+        if agent in n_moves:
+            pair = np.asarray(act).reshape(-1)
+            m = n_moves[agent]
+            if pair.size != 2 or not (0 <= pair[0] < m and 0 <= pair[1] < n_actions[agent] // m):
+                raise ValueError(
+                    f"Action {act!r} of agent {agent!r} is outside its MultiDiscrete([{m}, "
+                    f"{n_actions[agent] // m}]) (a move and a word: factored_actions is on)."
+                )
+            act = int(pair[0]) + m * int(pair[1])
+        else:
+            act = int(act)
+            if not 0 <= act < n_actions[agent]:
+                raise ValueError(f"Action {act} of agent {agent!r} is outside Discrete({n_actions[agent]}).")
         out.append(act)
     return out
 
@@ -390,7 +420,8 @@ class VectorMPEParallel:
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, world: VectorMPEWorld, index: int, render_mode: str | None = None) -> None:
+    def __init__(self, world: VectorMPEWorld, index: int, render_mode: str | None = None,
+                 factored_actions: bool = False) -> None:
         if not 0 <= int(index) < world.num_envs:
             raise ValueError(f"index {index!r} is outside the world's {world.num_envs} sub-envs.")
         self.world = world
@@ -400,6 +431,9 @@ class VectorMPEParallel:
         self.agents: list[str] = []
         self.state_space = world.state_space
         self.n_actions = {a: int(sp.n) for a, sp in world.action_spaces.items()}
+        self._factored = (factored_action_spaces(self.n_actions, world.movable, world.silent)
+                          if factored_actions else {})
+        self._n_moves = {a: int(sp.nvec[0]) for a, sp in self._factored.items()}
         self._state: np.ndarray | None = None
         self._staged: tuple | None = None
 
@@ -407,7 +441,7 @@ class VectorMPEParallel:
         return self.world.observation_spaces[agent]
 
     def action_space(self, agent: str) -> gym.Space:
-        return self.world.action_spaces[agent]
+        return self._factored.get(agent, self.world.action_spaces[agent])
 
     def _obs_dict(self, rows: Sequence[np.ndarray], state: np.ndarray) -> dict[str, np.ndarray]:
         self._state = state
@@ -422,7 +456,7 @@ class VectorMPEParallel:
 
     def step_actions(self, actions: Mapping[str, Any]) -> list[int]:
         """The checked action indices of one step, in agent order (see :func:`mpe_action_indices`)."""
-        return mpe_action_indices(actions, self.possible_agents, self.n_actions)
+        return mpe_action_indices(actions, self.possible_agents, self.n_actions, self._n_moves)
 
     def stage(self, rows: Sequence[np.ndarray], state: np.ndarray, rewards: np.ndarray) -> None:
         """Hand this view the outcome of a batched world step (the next ``step`` returns it)."""

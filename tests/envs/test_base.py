@@ -196,16 +196,22 @@ def test_error_survives_pickling_with_its_attributes():
     "space,expected",
     [
         (gym.spaces.MultiBinary(3), "MultiBinary(3)"),
-        (gym.spaces.MultiDiscrete([2, 3]), "MultiDiscrete([2 3])"),
+        (gym.spaces.MultiDiscrete([[2, 3], [2, 3]]), "Flatten it to MultiDiscrete([2, 3, 2, 3])"),
+        (gym.spaces.MultiDiscrete([2, 3], start=[1, 0]), "one dimension starting at 0"),
         (gym.spaces.Discrete(3, start=1), "must start at 0"),
     ],
-    ids=["multibinary", "multidiscrete", "discrete_start_1"],
+    ids=["multibinary", "multidiscrete_2d", "multidiscrete_start_1", "discrete_start_1"],
 )
 def test_unsupported_action_space_fails_at_construction(space, expected):
     with pytest.raises(ValueError, match="Discrete") as info:
         GlobalStateMultiAgentEnv(FakeParallel(action_space=space))
     msg = str(info.value)
     assert "'a0'" in msg and expected in msg, msg
+
+
+def test_one_dimensional_multidiscrete_from_0_is_served():
+    env = GlobalStateMultiAgentEnv(FakeParallel(action_space=gym.spaces.MultiDiscrete([5, 10])))
+    assert env.action_spaces["a0"] == gym.spaces.MultiDiscrete([5, 10])
 
 
 def test_observation_space_without_a_shape_fails_at_construction():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from pettingzoo.utils.conversions import aec_to_parallel
@@ -344,3 +345,32 @@ def test_base_wraps_any_pettingzoo_parallel_env():
         assert rew["speaker_0"] == rew["listener_0"]
         assert truncs["__all__"] is (t == 3) and terms["__all__"] is False
     assert par.agents == [] and env.agents == []
+
+
+@pytest.mark.parametrize("backend", ["numpy", "mpe2"])
+def test_factored_reference_actions_step_as_mpe2s_joint_index(backend):
+    # A (move, word) pair is mpe2's index move + 5 * word: the same episode either way.
+    ref = "simple_reference_v3"
+    factored = MPEEnv({"scenario": ref, "factored_actions": True, "backend": backend})
+    joint = MPEEnv({"scenario": ref, "backend": backend})
+    assert factored.action_spaces == {a: gym.spaces.MultiDiscrete([5, 10]) for a in factored.possible_agents}
+    assert joint.action_spaces == {a: gym.spaces.Discrete(50) for a in joint.possible_agents}
+    factored.reset(seed=3)
+    joint.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(24):  # the 25th step ends the episode
+        pairs = {a: rng.integers([5, 10]) for a in factored.possible_agents}
+        f = factored.step(pairs)
+        j = joint.step({a: int(p[0] + 5 * p[1]) for a, p in pairs.items()})
+        for a in pairs:
+            np.testing.assert_array_equal(f[0][a]["obs"], j[0][a]["obs"])
+        assert f[1] == j[1]
+    with pytest.raises(ValueError, match=r"outside its MultiDiscrete\(\[5, 10\]\).*factored_actions"):
+        factored.step({"agent_0": np.array([5, 0]), "agent_1": np.array([0, 0])})
+
+
+def test_factored_actions_leave_agents_that_only_move_or_only_speak_alone():
+    env = MPEEnv({"scenario": "simple_speaker_listener_v4", "factored_actions": True})
+    assert env.action_spaces == {"speaker_0": gym.spaces.Discrete(3), "listener_0": gym.spaces.Discrete(5)}
+    with pytest.raises(ValueError, match=r"factored_actions'\] must be a bool"):
+        MPEEnv({"scenario": SPREAD, "factored_actions": "yes"})

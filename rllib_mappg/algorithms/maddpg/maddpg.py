@@ -108,6 +108,8 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
     (an update then sees num_learners x that many transitions).
     """
 
+    serves_multi_discrete_actions = False
+
     def __init__(self, algo_class: Optional[Type[Algorithm]] = None):
         super().__init__(algo_class=algo_class or MADDPG)
         self._set_centralised_critic_defaults()

@@ -457,3 +457,41 @@ def test_aux_optimizer_state_survives_a_checkpoint(tmp_path):
         restored.stop()
     for key in ("exp_avg", "exp_avg_sq", "step"):
         assert torch.equal(torch.as_tensor(saved["state"][3][key]), torch.as_tensor(again["state"][3][key]))
+
+
+def test_factored_reference_actions_train_through_both_phases_and_act_as_pairs():
+    # env_config factored_actions: Reference's agents act with MultiDiscrete([5, 10]),
+    # one categorical per entry (the official MAPPO's actor), through sampling, the
+    # policy phase, the aux phase's KL and greedy acting.
+    config = tiny(aux_interval=1, env_config={"scenario": "simple_reference_v3",
+                                              "factored_actions": True})
+    algo = config.build_algo()
+    try:
+        before = params(algo, "shared_policy")
+        result = algo.train()
+        after = params(algo, "shared_policy")
+        module = algo.env_runner.module["shared_policy"]
+        obs = np.stack([module.observation_space["obs"].sample() for _ in range(3)])
+        h = np.zeros((3, 16), np.float32)
+        actions, _ = module.compute_actions(obs, {"h": h}, explore=False)
+        logits = module.forward_inference({
+            Columns.OBS: {"obs": torch.as_tensor(obs)[:, None]},
+            Columns.STATE_IN: {"h": torch.as_tensor(h)}})[Columns.ACTION_DIST_INPUTS][:, 0]
+    finally:
+        algo.stop()
+    assert result["mappg"]["aux_phase_ran"] == 1.0
+    assert np.isfinite(result["learners"]["shared_policy"]["aux_kl"])
+    assert changed(before, after)
+    assert logits.shape == (3, 15)  # 5 move logits, then 10 word logits
+    # Greedy: each entry's own argmax, not the argmax over 50 joint actions.
+    np.testing.assert_array_equal(
+        actions, np.stack([logits[:, :5].argmax(-1).numpy(), logits[:, 5:].argmax(-1).numpy()], -1))
+
+
+def test_maddpg_refuses_factored_actions_with_what_to_change():
+    from rllib_mappg import MADDPGConfig
+
+    config = MADDPGConfig().environment(
+        "mpe", env_config={"scenario": "simple_reference_v3", "factored_actions": True})
+    with pytest.raises(ValueError, match=r"MADDPG serves Discrete and Box.*factored_actions"):
+        config.validate()

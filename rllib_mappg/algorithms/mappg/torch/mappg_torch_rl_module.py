@@ -14,6 +14,7 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.core.distribution.torch.torch_distribution import (
     TorchCategorical,
     TorchDiagGaussian,
+    TorchMultiCategorical,
 )
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from ray.rllib.utils.annotations import override
@@ -43,8 +44,9 @@ class MAPPGActorTorchRLModule(TorchRLModule):
     """One agent's (or one group of parameter-sharing agents') policy network.
 
     Observation space: ``Dict({"obs": Box(o_dim), "state": Box(s_dim)})`` as produced
-    by the package's env adapters. Action space: ``Discrete`` (Categorical policy) or
-    ``Box`` (diagonal Gaussian with a state-independent, learned log-std).
+    by the package's env adapters. Action space: ``Discrete`` (Categorical policy),
+    ``MultiDiscrete`` (one independent Categorical per entry) or ``Box`` (diagonal
+    Gaussian with a state-independent, learned log-std).
 
     Acting (``forward_inference``/``forward_exploration``) and the policy phase read
     ``obs["obs"]`` only, so execution stays decentralised. The state branch is used
@@ -113,6 +115,13 @@ class MAPPGActorTorchRLModule(TorchRLModule):
             self._pi_head = nn.Linear(head_in, int(self.action_space.n))
             self._log_std = None
             self.action_dist_cls = TorchCategorical
+        elif isinstance(self.action_space, gym.spaces.MultiDiscrete):
+            # One categorical per entry, log-probs, entropies and KLs summed (the
+            # official MAPPO's MultiDiscrete actor): the logits are the entries' concatenated.
+            lens = [int(n) for n in self.action_space.nvec]
+            self._pi_head = nn.Linear(head_in, sum(lens))
+            self._log_std = None
+            self.action_dist_cls = TorchMultiCategorical.get_partial_dist_cls(input_lens=lens)
         elif isinstance(self.action_space, gym.spaces.Box):
             act_dim = int(np.prod(self.action_space.shape))
             self._pi_head = nn.Linear(head_in, act_dim)
@@ -129,7 +138,7 @@ class MAPPGActorTorchRLModule(TorchRLModule):
             self.action_dist_cls = TorchDiagGaussian
         else:
             raise ValueError(
-                f"MAPPG supports Discrete and Box action spaces, got {self.action_space}."
+                f"MAPPG supports Discrete, MultiDiscrete and Box action spaces, got {self.action_space}."
             )
         # Small output gain keeps the initial policy close to uniform / zero-mean, as
         # MAPPO's orthogonal init with gain 0.01 does.
