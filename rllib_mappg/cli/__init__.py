@@ -347,7 +347,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         studies = select(args.profile, tasks=args.tasks, algos=args.algos,
                          seeds=args.seeds, timesteps=args.timesteps,
-                         first_seed=args.first_seed)
+                         first_seed=args.first_seed, studies=args.studies)
     except ValueError as e:
         raise CLIError(str(e))
     root = Path(args.storage_path or f"./results/{args.profile}")
@@ -452,6 +452,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="Run a multi-seed comparison and write its report.")
     rep.add_argument("--profile", default="laptop", choices=sorted(PROFILES),
                      help="Budget profile (default laptop: about 1 h on 2 cores, results/laptop/)")
+    rep.add_argument("--studies", nargs="+", metavar="STUDY",
+                     help="Only these studies of the profile (paper: mpe, mamujoco, "
+                     "ablation; its ablation repeats the mamujoco study's Walker2d MAPPG cell)")
     rep.add_argument("--tasks", nargs="+", metavar="TASK",
                      help=f"Only these tasks, from: {', '.join(TASKS)}")
     rep.add_argument("--algos", nargs="+", metavar="ALGO",

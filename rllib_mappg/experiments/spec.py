@@ -178,10 +178,19 @@ PROFILES: Dict[str, List[Study]] = {
 
 def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[List[str]] = None,
            seeds: Optional[int] = None, timesteps: Optional[int] = None,
-           first_seed: int = 0) -> List[Study]:
-    """The profile's studies, narrowed or resized by command-line choices."""
+           first_seed: int = 0, studies: Optional[List[str]] = None) -> List[Study]:
+    """The profile's studies, narrowed or resized by command-line choices.
+
+    ``studies`` keeps only the named studies of the profile: the paper profile's
+    ablation repeats the MaMuJoCo study's Walker2d MAPPG cell, so ``--algos MAPPG``
+    alone runs that cell twice.
+    """
     if profile not in PROFILES:
         raise ValueError(f"Unknown profile {profile!r}; choose one of {sorted(PROFILES)}.")
+    names = [study.name for study in PROFILES[profile]]
+    for name in studies or []:
+        if name not in names:
+            raise ValueError(f"The {profile!r} profile has no study {name!r}; choose from {names}.")
     for name in tasks or []:
         if name not in TASKS:
             raise ValueError(f"Unknown task {name!r}; choose from {sorted(TASKS)}.")
@@ -194,8 +203,10 @@ def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[L
         raise ValueError(f"--timesteps must be >= 1, got {timesteps}.")
     if first_seed < 0:
         raise ValueError(f"--first-seed must be >= 0, got {first_seed}.")
-    studies = []
+    chosen = []
     for study in PROFILES[profile]:
+        if studies and study.name not in studies:
+            continue
         study = replace(
             study,
             tasks=[t for t in study.tasks if not tasks or t in tasks],
@@ -208,22 +219,28 @@ def select(profile: str, *, tasks: Optional[List[str]] = None, algos: Optional[L
             first_seed=first_seed,
         )
         if study.tasks and study.algos:
-            studies.append(study)
-    if tasks and not studies:
+            chosen.append(study)
+    if tasks and not chosen and not studies:
         # Tasks outside the profile's studies still get a MAPPG-vs-MAPPO study.
         base = PROFILES[profile][0]
-        studies.append(replace(base, name="custom", tasks=list(tasks),
+        chosen.append(replace(base, name="custom", tasks=list(tasks),
                                algos=list(algos or ["MAPPG", "MAPPO"]),
                                seeds=seeds or base.seeds, timesteps=timesteps or base.timesteps,
                                first_seed=first_seed))
-    if not studies:
+    if not chosen and studies:
+        raise ValueError(
+            f"The {profile!r} profile's studies {list(studies)} have no cell of tasks "
+            f"{list(tasks or [])} x algorithms {list(algos or [])}: drop --studies, or "
+            "name tasks and algorithms those studies run."
+        )
+    if not chosen:
         having = sorted({a for study in PROFILES[profile] for a in study.algos})
         raise ValueError(
             f"The {profile!r} profile runs none of {sorted(algos or [])} (it runs {having}); "
             "choose another --profile (e.g. parity or paper), or name --tasks to run them "
             "on those tasks at this profile's budget."
         )
-    return studies
+    return chosen
 
 
 def tuned_file(task: str, algo: str = "MAPPG") -> str:

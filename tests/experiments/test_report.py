@@ -319,3 +319,16 @@ def test_ctrl_c_stops_a_reproduction_and_the_same_command_resumes_it(tmp_path):
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
     done = collect(root, finished_only=True)["mpe"]["spread_3"]
     assert set(done) == {"MAPPG", "MAPPO"} and all(len(h) == 1 for h in done.values())
+
+
+def test_select_studies_keeps_only_the_named_ones(capsys):
+    # The paper profile's ablation holds the mamujoco study's Walker2d MAPPG cell too.
+    both = select("paper", tasks=["walker2d_2x3"], algos=["MAPPG"])
+    assert [s.name for s in both] == ["mamujoco", "ablation"]
+    (only,) = select("paper", tasks=["walker2d_2x3"], algos=["MAPPG"], studies=["ablation"],
+                     timesteps=2_000_000)
+    assert (only.name, only.algos, only.timesteps) == ("ablation", ["MAPPG"], 2_000_000)
+    assert main(["reproduce", "--profile", "paper", "--studies", "table2"]) == 2
+    assert "no study 'table2'; choose from ['mpe', 'mamujoco', 'ablation']" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"studies \['ablation'\] have no cell.*drop --studies"):
+        select("paper", tasks=["spread_3"], studies=["ablation"])
