@@ -270,7 +270,6 @@ class MPEParallel:
         self._factored = (factored_action_spaces(self._n_actions, [a.movable for a in agents],
                                                  [a.silent for a in agents])
                           if factored_actions else {})
-        self._n_moves = {a: int(sp.nvec[0]) for a, sp in self._factored.items()}
         self._last_obs: list[np.ndarray] = []
 
     def observation_space(self, agent: str) -> Any:
@@ -296,7 +295,7 @@ class MPEParallel:
             raise RuntimeError("MPE episode is over; call reset() first.")
         # Validate every action before stepping any agent: a failure half-way
         # through the AEC cycle would leave the world in a partial step.
-        acts = mpe_action_indices(actions, self.possible_agents, self._n_actions, self._n_moves)
+        acts = mpe_action_indices(actions, self.possible_agents, self._n_actions, self._factored)
         for act in acts:
             raw.step(act)
         obs = self._observe_all()

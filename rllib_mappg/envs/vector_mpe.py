@@ -369,18 +369,18 @@ def factored_action_spaces(n_actions: Mapping[str, int], movable: Sequence[bool]
 
 def mpe_action_indices(actions: Mapping[str, Any], agents: Sequence[str],
                        n_actions: Mapping[str, int],
-                       n_moves: Mapping[str, int] | None = None) -> list[int]:
+                       factored: Mapping[str, gym.spaces.MultiDiscrete] | None = None) -> list[int]:
     """Every agent's discrete action as an int, in ``agents`` order.
 
-    Agents in ``n_moves`` act with a (move, word) pair (their ``MultiDiscrete`` space,
-    :func:`factored_action_spaces`), turned into mpe2's index ``move + n_moves * word``
-    (the decoding of mpe2's ``SimpleEnv._execute_world_step``).
+    Agents in ``factored`` act with a (move, word) pair in their ``MultiDiscrete([moves,
+    words])`` (:func:`factored_action_spaces`), turned into mpe2's index ``move + moves *
+    word`` (the decoding of mpe2's ``SimpleEnv._execute_world_step``).
 
     Raises:
         ValueError: an agent has no action, or its action is outside its action space.
     """
     out = []
-    n_moves = n_moves or {}
+    factored = factored or {}
     for agent in agents:
         try:
             act = actions[agent]
@@ -389,15 +389,15 @@ def mpe_action_indices(actions: Mapping[str, Any], agents: Sequence[str],
                 f"Missing action for agent {agent!r}; all agents act every step "
                 f"(got actions for {sorted(actions)})."
             ) from None
-        if agent in n_moves:
+        if agent in factored:
             pair = np.asarray(act).reshape(-1)
-            m = n_moves[agent]
-            if pair.size != 2 or not (0 <= pair[0] < m and 0 <= pair[1] < n_actions[agent] // m):
+            moves, words = (int(n) for n in factored[agent].nvec)
+            if pair.size != 2 or not (0 <= pair[0] < moves and 0 <= pair[1] < words):
                 raise ValueError(
-                    f"Action {act!r} of agent {agent!r} is outside its MultiDiscrete([{m}, "
-                    f"{n_actions[agent] // m}]) (a move and a word: factored_actions is on)."
+                    f"Action {act!r} of agent {agent!r} is outside its MultiDiscrete([{moves}, "
+                    f"{words}]) (a move and a word: factored_actions is on)."
                 )
-            act = int(pair[0]) + m * int(pair[1])
+            act = int(pair[0]) + moves * int(pair[1])
         else:
             act = int(act)
             if not 0 <= act < n_actions[agent]:
@@ -433,7 +433,6 @@ class VectorMPEParallel:
         self.n_actions = {a: int(sp.n) for a, sp in world.action_spaces.items()}
         self._factored = (factored_action_spaces(self.n_actions, world.movable, world.silent)
                           if factored_actions else {})
-        self._n_moves = {a: int(sp.nvec[0]) for a, sp in self._factored.items()}
         self._state: np.ndarray | None = None
         self._staged: tuple | None = None
 
@@ -456,7 +455,7 @@ class VectorMPEParallel:
 
     def step_actions(self, actions: Mapping[str, Any]) -> list[int]:
         """The checked action indices of one step, in agent order (see :func:`mpe_action_indices`)."""
-        return mpe_action_indices(actions, self.possible_agents, self.n_actions, self._n_moves)
+        return mpe_action_indices(actions, self.possible_agents, self.n_actions, self._factored)
 
     def stage(self, rows: Sequence[np.ndarray], state: np.ndarray, rewards: np.ndarray) -> None:
         """Hand this view the outcome of a batched world step (the next ``step`` returns it)."""
