@@ -350,10 +350,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                          first_seed=args.first_seed, studies=args.studies)
     except ValueError as e:
         raise CLIError(str(e))
+    if args.keep_checkpoints < 0:
+        raise CLIError(f"--keep-checkpoints must be >= 0 (0 keeps every checkpoint), got "
+                       f"{args.keep_checkpoints}.")
     root = Path(args.storage_path or f"./results/{args.profile}")
     try:
         failed = run_studies(studies, root, printer=make_printer()(many_trials=True),
-                             on_ray_started=_stop_on_sigterm)
+                             on_ray_started=_stop_on_sigterm,
+                             keep_checkpoints=args.keep_checkpoints)
     except StudyInterrupted:
         print(f"rllib reproduce: interrupted; cells not yet started were left alone. Run "
               f"the same command again to resume (finished cells are kept, unfinished "
@@ -371,6 +375,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"{failed} trial(s) failed; see their error.txt under {root}", file=sys.stderr)
         return 1
     return 0
+
+
+def _keep_checkpoints() -> int:
+    from rllib_mappg.experiments.runner import KEEP_CHECKPOINTS
+
+    return KEEP_CHECKPOINTS
 
 
 def _checkpoint_freq() -> int:
@@ -467,6 +477,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--timesteps", type=int, help="Env steps per trial (default: the profile's)")
     rep.add_argument("--storage-path", help="Results root (default ./results/<profile>); "
                      "running again resumes unfinished cells")
+    rep.add_argument("--keep-checkpoints", type=int, default=_keep_checkpoints(), metavar="N",
+                     help=f"Checkpoints each trial keeps, its newest (default "
+                     f"{_keep_checkpoints()}; 0 keeps every one, written every "
+                     f"{_checkpoint_freq()} iterations)")
     rep.set_defaults(func=cmd_reproduce)
 
     report = sub.add_parser("report", help="Regenerate tables and figures from saved results.")

@@ -21,6 +21,10 @@ from rllib_mappg.experiments.spec import Study, trainable_name, trial_config
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
 
 CHECKPOINT_FREQ = 10
+#: Checkpoints each trial keeps (its newest ones; 0 keeps every one). Three, not one, so
+#: that a damaged newest checkpoint still has intact ones beside it to resume from; all of
+#: them would be ~0.9 GB per 10M-step MaMuJoCo trial at one every 10 iterations.
+KEEP_CHECKPOINTS = 3
 
 
 def _run_info(studies: List[Study]) -> Dict[str, Any]:
@@ -65,12 +69,15 @@ def _tally(results) -> int:
     return failed
 
 
-def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> int:
+def run_cell(study: Study, task: str, algo: str, root: Path, printer=None,
+             keep_checkpoints: int = KEEP_CHECKPOINTS) -> int:
     """Trains one (task, algo) cell over the study's seeds; returns failed trials.
 
     An interrupted cell is resumed first; seeds the cell still lacks (a rerun with
     more ``--seeds`` than before) then run as a further Tune experiment in the
-    same directory, so finished trials are never trained again.
+    same directory, so finished trials are never trained again. Each new trial keeps
+    its ``keep_checkpoints`` newest checkpoints (0: all); a resumed one keeps what its
+    first run was told.
     """
     from ray import tune
     from ray.tune.registry import get_trainable_cls
@@ -99,7 +106,8 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None) -> in
             storage_path=str(storage),
             stop={"num_env_steps_sampled_lifetime": study.timesteps_of(algo, task)},
             checkpoint_config=tune.CheckpointConfig(
-                checkpoint_frequency=CHECKPOINT_FREQ, checkpoint_at_end=True),
+                checkpoint_frequency=CHECKPOINT_FREQ, checkpoint_at_end=True,
+                num_to_keep=keep_checkpoints or None),
             callbacks=[printer] if printer else None,
             verbose=0,
         ),
@@ -122,8 +130,11 @@ def validate_studies(studies: List[Study]) -> None:
                 config_cls().update_from_dict(trial_config(study, task, algo)).validate()
 
 
-def run_studies(studies: List[Study], root: Path, *, printer=None, on_ray_started=None) -> int:
+def run_studies(studies: List[Study], root: Path, *, printer=None, on_ray_started=None,
+                keep_checkpoints: int = KEEP_CHECKPOINTS) -> int:
     """Runs every cell of every study; returns the number of failed trials.
+
+    ``keep_checkpoints``: checkpoints each new trial keeps, its newest (0: all).
 
     Raises:
         StudyInterrupted: Ctrl+C / SIGTERM stopped a cell; later cells did not start.
@@ -146,5 +157,6 @@ def run_studies(studies: List[Study], root: Path, *, printer=None, on_ray_starte
                 seeds = study.seed_list(algo)
                 print(f"== {study.name}: {task} / {algo} (seeds {seeds[0]}-{seeds[-1]}, "
                       f"{study.timesteps_of(algo, task)} env steps)", flush=True)
-                failed += run_cell(study, task, algo, root, printer=printer)
+                failed += run_cell(study, task, algo, root, printer=printer,
+                                   keep_checkpoints=keep_checkpoints)
     return failed

@@ -122,6 +122,8 @@ def test_profiles_and_choices_are_validated(capsys):
     assert table.seed_list("MAPPO") == [3, 4, 5] and table.seed_list("MADDPG") == [3, 4]
     assert main(["reproduce", "--first-seed", "-1"]) == 2
     assert "--first-seed must be >= 0, got -1" in capsys.readouterr().err
+    assert main(["reproduce", "--keep-checkpoints", "-2"]) == 2
+    assert "--keep-checkpoints must be >= 0 (0 keeps every checkpoint), got -2" in capsys.readouterr().err
     cfg = trial_config(mpe, "spread_3", "MAPPO")
     assert cfg["use_aux_phase"] is False and cfg["evaluation_config"]["explore"] is False
     (abl,) = select("paper", tasks=["walker2d_2x3"], algos=["MAPPG-NA"])
@@ -174,14 +176,21 @@ def test_smoke_reproduction_end_to_end_then_report_regenerates(tmp_path):
     for name, text in before.items():
         assert (mappo_dir / name / "result.json").read_text() == text
     # A later part of a study names the seeds it lacks: only seed 5 trains, and the
-    # report takes it beside seeds 0-2.
+    # report takes it beside seeds 0-2. Its 30 iterations write 3 checkpoints, of which
+    # it keeps the newest.
     part = subprocess.run([str(exe), "reproduce", "--profile", "smoke", "--tasks", "spread_3",
                            "--algos", "MAPPO", "--seeds", "1", "--first-seed", "5",
+                           "--timesteps", "3000", "--keep-checkpoints", "1",
                            "--storage-path", str(root)],
                           capture_output=True, text=True, timeout=900, env=env)
     assert part.returncode == 0, part.stdout[-3000:] + part.stderr[-3000:]
     assert "seeds 5-5" in part.stdout
     assert sorted(collect(root)["mpe"]["spread_3"]["MAPPO"]) == [0, 1, 2, 5]
+    (seed5,) = [d for d in mappo_dir.iterdir() if d.is_dir() and "seed=5" in d.name]
+    kept = sorted(seed5.glob("checkpoint_*"))
+    assert len(kept) == 1, kept
+    manifest = json.loads((kept[0] / "rllib_mappg_manifest.json").read_text())
+    assert manifest["training_iteration"] == 30
 
 
 def test_two_trials_fit_on_two_cores():
