@@ -66,6 +66,9 @@ def test_the_official_scripts_differences_are_what_the_task_files_change():
     assert sl["stop"]["num_env_steps_sampled_lifetime"] == sl["config"]["md_anneal_timesteps"] == 2_000_000
     assert ref["stop"]["num_env_steps_sampled_lifetime"] == ref["config"]["md_anneal_timesteps"] == 3_000_000
     assert sl["config"]["share_policy"] is False and ref["config"]["share_policy"] is True
+    # The official Reference env's action: a move and a word, two categoricals.
+    assert ref["config"]["env_config"]["factored_actions"] is True
+    assert experiment("mappo_reference.yaml")["config"]["env_config"]["factored_actions"] is True
     same = ("lr", "train_batch_size_per_learner", "model_config", "clip_param", "entropy_coeff")
     for exp in (sl, ref, experiment("mappg_spread6.yaml"), experiment("mappg_spread8.yaml")):
         assert {k: exp["config"][k] for k in same} == {k: spread[k] for k in same}

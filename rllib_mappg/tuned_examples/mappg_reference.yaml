@@ -5,6 +5,11 @@
 # source: see its header) only in ppo_epoch 15 instead of 10 and a 3M-step budget (it
 # shares the policy: no --share_policy flag). So this is mappg_spread.yaml with those
 # changed; the aux phase as on Spread-3, t_k annealed over the 3M steps.
+# Actions as the official env gives them: a move and a word from two independent
+# categoricals (MultiDiscrete([5, 10])), not mpe2's joint Discrete(50). With the joint
+# action MAPPO trailed the official code in the middle of the run (training team return
+# at 500k / 1M: -20.9 / -15.1 over 3 seeds, official -16.1 / -10.3); factored, its
+# seeds reached -17.7 and -19.3 / -10.4 and -10.6 (results/table1/README.md).
 mappg-reference:
   base: mappg_spread.yaml
   stop:
@@ -13,5 +18,6 @@ mappg-reference:
     env_config:
       scenario: simple_reference_v3
       N: null
+      factored_actions: true
     num_epochs: 15
     md_anneal_timesteps: 3000000
