@@ -54,6 +54,10 @@ METRICS = {
 }
 
 
+#: Which training iteration's weights a result's evaluation ran with.
+EVAL_WEIGHTS_SEQ_NO = ("evaluation", "env_runners", "weights_seq_no")
+
+
 def _lookup(result: dict, path) -> Optional[float]:
     for key in path:
         if not isinstance(result, dict) or key not in result:
@@ -81,7 +85,7 @@ def read_trial(trial_dir: Path, metric: str = "eval") -> Optional[Tuple[int, His
     seed = _trial_seed(trial_dir)
     # A trial restored from a checkpoint may log an iteration twice (the one it
     # reached before the interruption and its rerun): the later record wins.
-    by_iteration: Dict[int, Tuple[float, float]] = {}
+    by_iteration: Dict[int, Tuple[float, float, Optional[float]]] = {}
     for n, line in enumerate(result_file.read_text().splitlines()):
         if not line.strip():
             continue
@@ -90,9 +94,20 @@ def read_trial(trial_dir: Path, metric: str = "eval") -> Optional[Tuple[int, His
         if value is None or (isinstance(value, float) and math.isnan(value)):
             continue
         iteration = int(result.get("training_iteration", n + 1))
-        by_iteration[iteration] = (float(result["num_env_steps_sampled_lifetime"]), float(value))
-    steps = [by_iteration[i][0] for i in sorted(by_iteration)]
-    returns = [by_iteration[i][1] for i in sorted(by_iteration)]
+        weights = _lookup(result, EVAL_WEIGHTS_SEQ_NO) if metric == "eval" else None
+        by_iteration[iteration] = (float(result["num_env_steps_sampled_lifetime"]), float(value),
+                                   weights)
+    steps: List[float] = []
+    returns: List[float] = []
+    for i in sorted(by_iteration):
+        step, value, weights = by_iteration[i]
+        # RLlib's result of the iteration after an evaluation repeats that evaluation's
+        # metrics (same value, same weights): counting it would score each evaluation
+        # twice, so "the last 10 evaluations" would be the last 5.
+        if weights is not None and by_iteration.get(i - 1, (None,))[1:] == (value, weights):
+            continue
+        steps.append(step)
+        returns.append(value)
     return seed, (steps, returns)
 
 

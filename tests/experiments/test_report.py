@@ -49,6 +49,30 @@ def test_report_from_synthetic_histories(tmp_path):
     assert "mpe_curves.png" in report.read_text()
 
 
+def test_an_evaluation_repeated_in_the_next_iterations_result_counts_once(tmp_path):
+    # As RLlib logs it: an evaluation after every 3rd iteration (with that iteration's
+    # weights), repeated by the next iteration's result, NaN in the one after.
+    trial = tmp_path / "mpe" / "spread_3" / "MAPPO" / "MAPPO_trial_0"
+    trial.mkdir(parents=True)
+    (trial / "params.json").write_text(json.dumps({"seed": 0}))
+    lines, last = [], (float("nan"), float("nan"))
+    for it in range(1, 34):
+        if it % 3 == 0:
+            last = (float(-it), float(it))
+        value, weights = last if it % 3 != 2 else (float("nan"), float("nan"))
+        lines.append(json.dumps({
+            "num_env_steps_sampled_lifetime": it * 100, "training_iteration": it,
+            "evaluation": {"env_runners": {"team_episode_return_mean": value,
+                                           "weights_seq_no": weights}}}))
+    (trial / "result.json").write_text("\n".join(lines) + "\n")
+    steps, returns = collect(tmp_path)["mpe"]["spread_3"]["MAPPO"][0]
+    assert steps == [it * 100.0 for it in range(3, 34, 3)]
+    assert returns == [float(-it) for it in range(3, 34, 3)]
+    # The last 10 of the 11 evaluations: after iterations 6, 9, ..., 33.
+    write_report(tmp_path, tmp_path / "out")
+    assert "**-19.5** (n=1)" in (tmp_path / "out" / "mpe_table.md").read_text()
+
+
 def test_finished_only_leaves_out_trials_that_did_not_reach_their_budget(tmp_path, capsys):
     fake_trial(tmp_path, "mpe", "spread_3", "MAPPO", 0, [-150.0] * 12)
     fake_trial(tmp_path, "mpe", "spread_3", "MAPPO", 1, [-140.0] * 12)
@@ -176,8 +200,8 @@ def test_smoke_reproduction_end_to_end_then_report_regenerates(tmp_path):
     for name, text in before.items():
         assert (mappo_dir / name / "result.json").read_text() == text
     # A later part of a study names the seeds it lacks: only seed 5 trains, and the
-    # report takes it beside seeds 0-2. Its 30 iterations write 3 checkpoints, of which
-    # it keeps the newest.
+    # report takes it beside seeds 0-2. Its 3000 env steps take over 20 iterations, so
+    # it writes 3 checkpoints (10, 20, the end), of which it keeps the newest.
     part = subprocess.run([str(exe), "reproduce", "--profile", "smoke", "--tasks", "spread_3",
                            "--algos", "MAPPO", "--seeds", "1", "--first-seed", "5",
                            "--timesteps", "3000", "--keep-checkpoints", "1",
@@ -189,8 +213,9 @@ def test_smoke_reproduction_end_to_end_then_report_regenerates(tmp_path):
     (seed5,) = [d for d in mappo_dir.iterdir() if d.is_dir() and "seed=5" in d.name]
     kept = sorted(seed5.glob("checkpoint_*"))
     assert len(kept) == 1, kept
-    manifest = json.loads((kept[0] / "rllib_mappg_manifest.json").read_text())
-    assert manifest["training_iteration"] == 30
+    final = json.loads((seed5 / "result.json").read_text().splitlines()[-1])["training_iteration"]
+    assert final > 20
+    assert json.loads((kept[0] / "rllib_mappg_manifest.json").read_text())["training_iteration"] == final
 
 
 def test_two_trials_fit_on_two_cores():
