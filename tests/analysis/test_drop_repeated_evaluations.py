@@ -1,14 +1,8 @@
 """analysis/drop_repeated_evaluations.py: an evaluation logged twice is kept once."""
 
-import os
-import sys
+from tests.analysis import analysis_script
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(REPO, "analysis"))
-try:
-    import drop_repeated_evaluations as dre
-finally:
-    sys.path.remove(os.path.join(REPO, "analysis"))
+dre = analysis_script("drop_repeated_evaluations")
 
 
 def test_the_copy_one_iteration_later_is_dropped_per_seed(tmp_path, capsys):

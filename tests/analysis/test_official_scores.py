@@ -1,17 +1,12 @@
 """analysis/official_scores.py: the official code's summary.json read as its stdout log is."""
 
 import json
-import os
-import sys
 
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(REPO, "analysis"))
-try:
-    import official_scores
-finally:
-    sys.path.remove(os.path.join(REPO, "analysis"))
+from tests.analysis import analysis_script
+
+official_scores = analysis_script("official_scores")
 
 LOGDIR = "/x/results/MPE/simple_speaker_listener/rmappo/table1/run1/logs"
 

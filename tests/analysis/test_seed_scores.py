@@ -1,16 +1,11 @@
 """analysis/seed_scores.py: per-seed scores of a study, and what it says on a wrong spec."""
 
-import os
-import sys
 
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(REPO, "analysis"))
-try:
-    import seed_scores
-finally:
-    sys.path.remove(os.path.join(REPO, "analysis"))
+from tests.analysis import analysis_script
+
+seed_scores = analysis_script("seed_scores")
 
 
 def report_folder(tmp_path, seeds):
