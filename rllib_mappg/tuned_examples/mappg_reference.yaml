@@ -8,7 +8,7 @@
 # Actions as the official env gives them: a move and a word from two independent
 # categoricals (MultiDiscrete([5, 10])), not mpe2's joint Discrete(50). With the joint
 # action MAPPO trailed the official code in the middle of the run (training team return
-# at 500k / 1M: -20.9 / -15.1 over 3 seeds, official -16.1 / -10.3); factored, its
+# at 500k / 1M: -20.9 / -15.1 over 3 seeds, official -15.1 / -10.4 over 2); factored, its
 # seeds reached -17.7 and -19.3 / -10.4 and -10.6 (results/table1/README.md).
 mappg-reference:
   base: mappg_spread.yaml
