@@ -9,7 +9,7 @@
 # categoricals (MultiDiscrete([5, 10])), not mpe2's joint Discrete(50). With the joint
 # action MAPPO trailed the official code in the middle of the run (training team return
 # at 500k / 1M: -20.9 / -15.1 over 3 seeds, official -15.1 / -10.4 over 2); factored, its
-# seeds reached -17.7 and -19.3 / -10.4 and -10.6 (results/table1/README.md).
+# 3 seeds -18.9 / -10.8, the official curve's (results/table1/README.md).
 mappg-reference:
   base: mappg_spread.yaml
   stop:
