@@ -341,7 +341,7 @@ def cmd_train_file(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from rllib_mappg.experiments.report import write_report
-    from rllib_mappg.experiments.runner import StudyInterrupted, run_studies
+    from rllib_mappg.experiments.runner import CHECKPOINT_FREQ, StudyInterrupted, run_studies
     from rllib_mappg.experiments.spec import select
 
     try:
@@ -362,7 +362,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"rllib reproduce: interrupted; cells not yet started were left alone. Run "
               f"the same command again to resume (finished cells are kept, unfinished "
               f"trials continue from their last checkpoint, every "
-              f"{_checkpoint_freq()} iterations).", file=sys.stderr)
+              f"{CHECKPOINT_FREQ} iterations).", file=sys.stderr)
         return 143 if _SIGTERM_RECEIVED else 130
     except CheckpointDamagedError as e:
         raise CLIError(f"{e} Nothing was changed; move that cell's folder aside to run it again.")
@@ -375,18 +375,6 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"{failed} trial(s) failed; see their error.txt under {root}", file=sys.stderr)
         return 1
     return 0
-
-
-def _keep_checkpoints() -> int:
-    from rllib_mappg.experiments.runner import KEEP_CHECKPOINTS
-
-    return KEEP_CHECKPOINTS
-
-
-def _checkpoint_freq() -> int:
-    from rllib_mappg.experiments.runner import CHECKPOINT_FREQ
-
-    return CHECKPOINT_FREQ
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -457,6 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_evaluate_arguments(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)
 
+    from rllib_mappg.experiments.runner import CHECKPOINT_FREQ, KEEP_CHECKPOINTS
     from rllib_mappg.experiments.spec import ALGOS, PROFILES, TASKS
 
     rep = sub.add_parser("reproduce", help="Run a multi-seed comparison and write its report.")
@@ -477,10 +466,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--timesteps", type=int, help="Env steps per trial (default: the profile's)")
     rep.add_argument("--storage-path", help="Results root (default ./results/<profile>); "
                      "running again resumes unfinished cells")
-    rep.add_argument("--keep-checkpoints", type=int, default=_keep_checkpoints(), metavar="N",
+    rep.add_argument("--keep-checkpoints", type=int, default=KEEP_CHECKPOINTS, metavar="N",
                      help=f"Checkpoints each trial keeps, its newest (default "
-                     f"{_keep_checkpoints()}; 0 keeps every one, written every "
-                     f"{_checkpoint_freq()} iterations)")
+                     f"{KEEP_CHECKPOINTS}; 0 keeps every one, written every "
+                     f"{CHECKPOINT_FREQ} iterations)")
     rep.set_defaults(func=cmd_reproduce)
 
     report = sub.add_parser("report", help="Regenerate tables and figures from saved results.")
