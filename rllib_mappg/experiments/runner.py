@@ -15,7 +15,7 @@ import platform
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 from rllib_mappg.experiments.spec import Study, trainable_name, trial_config
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
@@ -48,6 +48,20 @@ def _seeds_in(experiment_dir: Path) -> set:
         for params in experiment_dir.glob("*/params.json"):
             seeds.add(int(json.loads(params.read_text()).get("seed") or 0))
     return seeds
+
+
+def earlier_seeds_note(experiment_dir: Path, requested: List[int]) -> Optional[str]:
+    """A line naming the seeds outside ``requested`` that a cell's folder already holds,
+    or None. Such an earlier trial left unfinished resumes before the requested seeds
+    run, so ``--first-seed 2`` after an interrupted run of seeds 0-1 trains all three:
+    the user is told instead of finding out from the trial names."""
+    others = sorted(_seeds_in(experiment_dir) - set(requested))
+    if not others:
+        return None
+    named = ("seed " if len(others) == 1 else "seeds ") + ", ".join(map(str, others))
+    return (f"   {experiment_dir} also holds {named} of an "
+            "earlier run: any of them left unfinished resumes first (another "
+            "--storage-path runs only the seeds asked for)")
 
 
 class StudyInterrupted(Exception):
@@ -86,6 +100,9 @@ def run_cell(study: Study, task: str, algo: str, root: Path, printer=None,
     storage = (root / study.name / task).resolve()
     experiment_dir = storage / algo
     failed = 0
+    note = earlier_seeds_note(experiment_dir, study.seed_list(algo))
+    if note:
+        print(note, flush=True)
     if tune.Tuner.can_restore(str(experiment_dir)):
         restored = trim_logs_to_restore_points(str(experiment_dir))
         tuner = tune.Tuner.restore(str(experiment_dir), trainable=trainable,
