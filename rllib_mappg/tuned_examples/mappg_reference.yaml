@@ -9,7 +9,9 @@
 # categoricals (MultiDiscrete([5, 10])), not mpe2's joint Discrete(50). With the joint
 # action MAPPO trailed the official code in the middle of the run (training team return
 # at 500k / 1M: -20.9 / -15.1 over 3 seeds, official -15.1 / -10.4 over 2); factored, its
-# 3 seeds -18.9 / -10.8, the official curve's (results/table1/README.md).
+# 3 seeds -18.9 / -10.8, the official curve's. Table I here, 3M, greedy last 10
+# evaluations over 3 seeds: MAPPG -9.6 ± 0.2, MAPPO -9.5 ± 0.4, official -9.4 ± 0.1 over 2
+# (results/table1/README.md).
 mappg-reference:
   base: mappg_spread.yaml
   stop:
