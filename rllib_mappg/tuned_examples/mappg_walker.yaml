@@ -17,8 +17,8 @@
 # Aux phase: as mappg_spread.yaml (own Adam for the actors' aux steps: measured on
 # Spread-3 only; m = 2 aux epochs, measured on both), t_k annealed over the 10M budget.
 # Measured with this file and mappo_walker.yaml at 10M (results/table2, 2-core
-# machine, greedy last 10 evaluations): MAPPG 5,245.9 +- 275.5 (2 seeds), MAPPO
-# 1,451.9 +- 488.6 (3 seeds); HARL's published MAPPO (Walker2d-v2, read off its
+# machine, greedy last 10 evaluations, 3 seeds each): MAPPG 4,349.3 +- 1,565.0, MAPPO
+# 1,451.9 +- 488.6; HARL's published MAPPO (Walker2d-v2, read off its
 # figure) about 5,000.
 mappg-walker2d-2x3:
   run: MAPPG
