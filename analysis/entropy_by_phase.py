@@ -32,13 +32,14 @@ def entropy_columns(header: List[str]) -> List[str]:
 
 
 def steps(progress: Path) -> Tuple[Dict[str, Tuple[List[float], List[float]]], bool]:
-    """{actor: (changes across aux phases, other changes)}, and whether an aux column exists."""
+    """{actor: (changes across aux phases, other changes)}, and whether any aux phase ran."""
     with open(progress, newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     if not rows:
         return {}, False
-    has_aux = AUX in rows[0]
-    aux = [has_aux and r[AUX] not in ("", "0", "0.0", "False") for r in rows]
+    # MAPPO runs as MAPPG with the aux phase off: the column is there, never set.
+    aux = [r.get(AUX) not in (None, "", "0", "0.0", "False") for r in rows]
+    has_aux = any(aux)
     out = {}
     for col in entropy_columns(list(rows[0])):
         e = [float(r[col]) if r[col] else float("nan") for r in rows]

@@ -30,7 +30,7 @@ def test_changes_split_at_the_aux_phases(tmp_path):
 
 def test_report_lines(tmp_path, capsys):
     progress(tmp_path / "mappg", [0.0, 0.1, 0.3, 0.5, 0.8, 0.8, 1.0], aux=[0, 1, 0, 1, 0, 1, 0])
-    progress(tmp_path / "mappo", [1.0, 1.5, 2.0])
+    progress(tmp_path / "mappo", [1.0, 1.5, 2.0], aux=[0, 0, 0])
     assert by_phase.main([str(tmp_path)]) == 0
     out = capsys.readouterr().out
     # mappg: across 0.2, 0.3, 0.2 (mean 0.23333), other 0.1, 0.2, 0.0
