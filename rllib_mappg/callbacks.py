@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
-from rllib_mappg.names import TEAM_RETURN_KEY  # noqa: F401 (re-exported)
+from rllib_mappg.names import (  # noqa: F401 (TEAM_RETURN_KEY re-exported)
+    EVALUATION_EPISODE_LENS_KEY, EVALUATION_TEAM_RETURNS_KEY, TEAM_RETURN_KEY)
 
 
 class TeamReturnCallback(RLlibCallback):
@@ -28,6 +29,13 @@ class TeamReturnCallback(RLlibCallback):
         # earlier chunks.
         returns = episode.get_return() + sum(c.get_return() for c in prev_episode_chunks or [])
         n_agents = max(1, len(episode.agent_episodes))
-        window = getattr(getattr(env_runner, "config", None),
-                         "metrics_num_episodes_for_smoothing", None) or 100
+        config = getattr(env_runner, "config", None)
+        window = getattr(config, "metrics_num_episodes_for_smoothing", None) or 100
         metrics_logger.log_value(TEAM_RETURN_KEY, returns / n_agents, reduce="mean", window=window)
+        if getattr(config, "in_evaluation", False):
+            # An evaluation's result lists each of its episodes (in the order they
+            # ended), so that a score can be checked episode by episode.
+            length = len(episode) + sum(len(c) for c in prev_episode_chunks or [])
+            metrics_logger.log_value(EVALUATION_TEAM_RETURNS_KEY, float(returns / n_agents),
+                                     reduce="item_series")
+            metrics_logger.log_value(EVALUATION_EPISODE_LENS_KEY, length, reduce="item_series")

@@ -30,6 +30,10 @@ MAPPG_RESULTS = "mappg"
 MADDPG_RESULTS = "maddpg"
 #: Key under ``result["env_runners"]`` of the mean team return per episode.
 TEAM_RETURN_KEY = "team_episode_return_mean"
+#: Keys under ``result["evaluation"]["env_runners"]`` of one evaluation's team returns
+#: and episode lengths, one entry per episode (``TeamReturnCallback``).
+EVALUATION_TEAM_RETURNS_KEY = "team_episode_returns"
+EVALUATION_EPISODE_LENS_KEY = "episode_lens"
 
 #: Learner state key of the buffered aux-phase data.
 AUX_BUFFER_COMPONENT = "mappg_aux_buffer"

@@ -54,6 +54,7 @@ from ray.rllib.utils.torch_utils import convert_to_torch_tensor
 
 from rllib_mappg.connectors.agent_order import agent_order
 from rllib_mappg.env_runners.seeded_multi_agent_env_runner import SeededMultiAgentEnvRunner
+from rllib_mappg.envs.vector_mpe_env import IDLE
 from rllib_mappg.rllib_internals import env_runner as rllib_env_runner
 
 torch, _ = try_import_torch()
@@ -141,6 +142,10 @@ class _Slot:
         self.custom_data = shell.custom_data
         self.needs_reset, self.sa_ids, self.flags, self.groups = True, None, None, ()
         self.steps = self.t = self.lookback = self.env_t_started = self.row0 = 0
+        # idle: the sub-env sits out (neither reset nor stepped) because a
+        # sample(num_episodes=n) call has started its n episodes; rank: the order in
+        # which this slot's episode started within such a call.
+        self.idle, self.rank = False, 0
 
 
 class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
@@ -199,11 +204,13 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
             raise ValueError("LeanMultiAgentEnvRunner has no RLModule: sample with random_actions=True.")
         self._counts: Tuple[Counter, Counter] = (Counter(), Counter())  # agent, module steps
         self._env_time, self._infer_time, self._env_calls = 0.0, 0.0, 0
+        if num_episodes is not None and num_episodes < 1:
+            raise ValueError(f"sample(num_episodes=...) needs at least 1 episode, got {num_episodes}.")
         if force_reset or num_episodes is not None or rllib_env_runner.needs_initial_reset(self):
-            self._reset_all()
+            self._reset_all(num_episodes)
         if num_episodes is not None:
             rllib_env_runner.set_needs_initial_reset(self, True)
-        done: List[MultiAgentEpisode] = []
+        done: List[Tuple[int, MultiAgentEpisode]] = []  # (start rank, episode)
         env_ts = agent_ts = 0
         by_agent_steps = self.config.count_steps_by != "env_steps"
         runners = self.config.num_env_runners or 1
@@ -213,13 +220,15 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
             acting = [i for i, slot in enumerate(slots) if not slot.needs_reset]
             t = (self.num_env_steps_sampled_lifetime // runners + env_ts) * runners
             actions = self._act(acting, explore, random_actions, t) if acting else {}
-            results = self._step([actions.get(i) for i in range(len(slots))])
+            results = self._step([IDLE if slot.idle else actions.get(i) for i, slot in enumerate(slots)])
             if results is None:  # a sub-env failed and the envs were recreated
                 env_ts = agent_ts = 0
-                self._reset_all()
+                self._reset_all(None if num_episodes is None else num_episodes - len(done), first_rank=len(done))
                 continue
             finished = []
             for i, (slot, result) in enumerate(zip(slots, results)):
+                if slot.idle:
+                    continue
                 if slot.needs_reset:
                     self._start_episode(i, *result, row0=self._row + 1)
                     continue
@@ -233,14 +242,15 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
                 if self._is_done(i, slot, terms, truncs):
                     finished.append(i)
             for i in finished:  # in env order, as the stock runner
-                done.append(self._build_chunk(i, final=True))
+                done.append((self._slots[i].rank, self._build_chunk(i, final=True)))
                 self._flush_counts(self._slots[i])
-                self._slots[i] = _Slot(self._new_shell(i))
-                if num_episodes is not None and len(done) >= num_episodes:
-                    break
+                self._slots[i] = self._next_slot(i, num_episodes)
             self._row += 1
             if self._row >= self._compact_at:
                 self._compact()
+        # Episodes asked for by number in the order they started (the order in which
+        # sequential evaluation would have run them); by steps, in the order they ended.
+        done = [episode for _, episode in (sorted(done, key=lambda d: d[0]) if num_episodes else done)]
         ongoing = []
         if num_timesteps is not None:
             for i, slot in enumerate(self._slots):
@@ -255,9 +265,27 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
         self._log_metrics(env_ts, len(done))
         return done + ongoing
 
-    def _reset_all(self) -> None:
+    def _next_slot(self, i: int, num_episodes: Optional[int]) -> _Slot:
+        """A fresh slot for sub-env ``i`` after its episode ended: it resets in the next
+        step, unless ``num_episodes`` episodes have started in this call (then it idles).
+
+        Asked for n episodes, the runner starts exactly n and returns when all of them
+        have ended. Starting more and stopping at the n-th to end (the stock runner's
+        rule) keeps the episodes that end early: where short episodes are the bad ones
+        (a walker that falls), the mean return is biased low."""
+        slot = _Slot(self._new_shell(i))
+        if num_episodes is not None:
+            if self._started < num_episodes:
+                slot.rank, self._started = self._started, self._started + 1
+            else:
+                slot.idle = True
+        return slot
+
+    def _reset_all(self, num_episodes: Optional[int] = None, first_rank: int = 0) -> None:
         """Resets all sub-envs (seeded at the initial reset by
-        ``SeededMultiAgentEnvRunner._try_env_reset``) and starts new episodes."""
+        ``SeededMultiAgentEnvRunner._try_env_reset``) and starts new episodes: in every
+        sub-env, or in the first ``num_episodes`` of them (the others idle), ranked
+        from ``first_rank`` on."""
         for slot in self._slots:
             self._flush_counts(slot)
         rllib_env_runner.ongoing_episodes_for_metrics(self).clear()
@@ -273,8 +301,14 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
         self._tables, self._row, self._compact_at = {}, 0, 256
         self._slots = [_Slot(self._new_shell(i)) for i in range(self.num_envs)]
         obs, infos = self._try_env_reset()
-        for i in range(self.num_envs):
-            self._start_episode(i, obs[i], infos[i], row0=0)
+        starting = self.num_envs if num_episodes is None else min(num_episodes, self.num_envs)
+        self._started = first_rank + starting
+        for i, slot in enumerate(self._slots):
+            if i < starting:
+                slot.rank = first_rank + i
+                self._start_episode(i, obs[i], infos[i], row0=0)
+            else:
+                slot.idle = True
         rllib_env_runner.set_needs_initial_reset(self, False)
 
     def _compact(self) -> None:
@@ -313,12 +347,14 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
             self._episode_callback("on_episode_start", i, slot.shell)
 
     def _step(self, requests: List[Optional[Dict]]) -> Optional[List[tuple]]:
-        """Resets (request None) or steps each sub-env; None if one failed and was recreated."""
+        """Resets (request None), steps (an action dict) or leaves alone (``IDLE``: its
+        result is None) each sub-env; None if one failed and the envs were recreated."""
         t0 = time.perf_counter()
         try:
             step_envs = getattr(self.env, "step_envs", None)
             results = (step_envs(requests) if step_envs is not None else
-                       [env.reset() if r is None else env.step(r) for env, r in zip(self.env.envs, requests)])
+                       [None if r is IDLE else env.reset() if r is None else env.step(r)
+                        for env, r in zip(self.env.envs, requests)])
         except Exception as e:
             self.metrics.log_value(NUM_ENV_STEP_FAILURES_LIFETIME, 1, reduce="lifetime_sum")
             restart = self.config.restart_failed_sub_environments

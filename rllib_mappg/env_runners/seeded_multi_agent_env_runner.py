@@ -14,6 +14,7 @@ from ray.rllib.utils.annotations import override
 from ray.rllib.utils.pre_checks.env import check_multiagent_environments
 
 from rllib_mappg.connectors.agent_order import insert_agent_order
+from rllib_mappg.env_runners.episode_quota import EpisodeQuotaVectorEnv
 from rllib_mappg.env_runners.seeding import make_seeder
 from rllib_mappg.envs.base import EnvOutputError
 from rllib_mappg.envs.vector_mpe_env import make_vector_env
@@ -121,6 +122,25 @@ class SeededMultiAgentEnvRunner(MultiAgentEnvRunner):
                 raise
             self.env_output_errors_returned += 1
             return [bad]
+
+    @override(MultiAgentEnvRunner)
+    def _sample(self, *, num_timesteps: Optional[int] = None, num_episodes: Optional[int] = None,
+                explore: bool, random_actions: bool = False, force_reset: bool = False) -> List[Any]:
+        """RLlib's loop; asked for ``num_episodes`` it starts exactly that many and
+        returns when all have ended (see ``rllib_mappg.env_runners.episode_quota``)."""
+        kwargs = dict(num_timesteps=num_timesteps, num_episodes=num_episodes, explore=explore,
+                      random_actions=random_actions, force_reset=force_reset)
+        if num_episodes is None or self.num_envs == 1:
+            return super()._sample(**kwargs)
+        if num_episodes < 1:
+            raise ValueError(f"sample(num_episodes=...) needs at least 1 episode, got {num_episodes}.")
+        vector_env = self.env
+        self.env = EpisodeQuotaVectorEnv(vector_env, num_episodes)
+        try:
+            return super()._sample(**kwargs)
+        finally:
+            if isinstance(self.env, EpisodeQuotaVectorEnv):  # else a failed env was rebuilt
+                self.env = vector_env
 
     @override(MultiAgentEnvRunner)
     def _try_env_reset(self, *, seed: Optional[int] = None,

@@ -19,7 +19,12 @@ from ray.rllib.env.vector.sync_vector_multi_agent_env import SyncVectorMultiAgen
 from rllib_mappg.envs.mpe import MPEEnv, make_vector_mpe_world, parse_mpe_config
 from rllib_mappg.rllib_internals import envs as rllib_envs
 
-__all__ = ["VectorMPEEnv", "make_vector_env"]
+__all__ = ["IDLE", "VectorMPEEnv", "make_vector_env"]
+
+#: A ``step_envs`` request that leaves its sub-env alone (neither reset nor stepped;
+#: its result is None): the lean runner's sub-envs idle once a
+#: ``sample(num_episodes=n)`` call has started its n episodes.
+IDLE = "idle"
 
 
 class VectorMPEEnv(SyncVectorMultiAgentEnv):
@@ -60,11 +65,12 @@ class VectorMPEEnv(SyncVectorMultiAgentEnv):
         self._views = [env.par_env for env in self.envs]
 
     def _stage(self, requests: Sequence[Optional[Dict[str, Any]]]) -> None:
-        """One world step for every sub-env with an action dict (None: not stepped).
+        """One world step for every sub-env with an action dict (None, IDLE: not stepped).
 
         Sub-envs whose episode is over are left alone: their own step() raises."""
         envs = self.envs
-        idx = [i for i, r in enumerate(requests) if r is not None and not envs[i].episode_over]
+        idx = [i for i, r in enumerate(requests)
+               if r is not None and r is not IDLE and not envs[i].episode_over]
         if not idx:
             return
         views = self._views
@@ -91,11 +97,12 @@ class VectorMPEEnv(SyncVectorMultiAgentEnv):
             self._unstage()
 
     def step_envs(self, requests: Sequence[Optional[Dict[str, Any]]]) -> List[tuple]:
-        """Reset (request None) or step (request: the action dict) every sub-env.
+        """Reset (request None), step (request: the action dict) or leave alone
+        (request ``IDLE``) every sub-env.
 
-        Returns one ``(obs, infos)`` per reset sub-env and one
-        ``(obs, rewards, terminateds, truncateds, infos)`` per stepped one, in
-        sub-env order: what calling each sub-env's ``reset()``/``step()`` in turn
+        Returns one ``(obs, infos)`` per reset sub-env, one
+        ``(obs, rewards, terminateds, truncateds, infos)`` per stepped one and None
+        per idle one, in sub-env order: what calling each sub-env's ``reset()``/``step()`` in turn
         returns, with the physics of all stepped sub-envs done in one call. Used by
         ``LeanMultiAgentEnvRunner``.
         """
@@ -104,7 +111,8 @@ class VectorMPEEnv(SyncVectorMultiAgentEnv):
         self._stage(requests)
         envs = self.envs
         try:
-            return [envs[i].reset() if r is None else envs[i].step(r) for i, r in enumerate(requests)]
+            return [None if r is IDLE else envs[i].reset() if r is None else envs[i].step(r)
+                    for i, r in enumerate(requests)]
         finally:
             self._unstage()
 

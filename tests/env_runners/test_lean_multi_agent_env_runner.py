@@ -519,11 +519,16 @@ def test_same_episodes_at_table_boundaries_other_lookbacks_and_episode_counts(ma
     try:
         for e1, e2 in sample_both(stock, lean, calls=2, explore=True, num_timesteps=150):
             assert_same_episodes(e1, e2)
+        # A whole number of episodes per sub-env: where only some sub-envs start
+        # another episode, the stock loop still acts for the others (frozen) and its
+        # forward passes have more rows than the lean runner's, so the module's float
+        # outputs may differ in the last bit (tests/env_runners/test_episode_quota.py).
+        n = 2 * stock.num_envs
         torch.manual_seed(7)
-        e1 = stock.sample(num_episodes=3, explore=False)
+        e1 = stock.sample(num_episodes=n, explore=False)
         torch.manual_seed(7)
-        e2 = lean.sample(num_episodes=3, explore=False)
-        assert len(e2) == 3 and all(e.is_done for e in e2)
+        e2 = lean.sample(num_episodes=n, explore=False)
+        assert len(e2) == n and all(e.is_done for e in e2)
         assert_same_episodes(e1, e2)
     finally:
         stock.stop()
