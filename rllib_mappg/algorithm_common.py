@@ -149,7 +149,9 @@ class VerifiedCheckpointMixin:
         if local is not None and isinstance(kwargs.get("component"), str):
             local = local / kwargs["component"]
         _verify_or_warn(local)
-        return super().restore_from_path(path, *args, **kwargs)
+        out = super().restore_from_path(path, *args, **kwargs)
+        push_learner_weights_to_remote_runners(self)
+        return out
 
     def load_checkpoint(self, checkpoint_dir: str) -> None:
         # A resume (tune_logs.restore_points) may have chosen another checkpoint of
@@ -171,6 +173,32 @@ class VerifiedCheckpointMixin:
             logger.warning("%s Restoring from that one instead.", e)
             checkpoint_dir = str(e.fallback)
         super().load_checkpoint(checkpoint_dir)
+
+
+def push_learner_weights_to_remote_runners(algo: Any) -> None:
+    """Sets every remote (training and evaluation) env runner's modules to the
+    learner's weights, waiting until each runner has them.
+
+    RLlib 2.61's ``restore_from_path`` syncs the restored weights with
+    ``sync_weights``, which sends them as an asynchronous request that the actor
+    manager drops while an earlier request to that runner is still in flight (during
+    a restore, the runner-state sync just before it): after
+    ``Algorithm.from_checkpoint`` or a Tune resume the remote runners could go on
+    acting with their freshly built, untrained weights until the next training
+    iteration synced them (tests/test_evaluation.py).
+    """
+    learner_group = getattr(algo, "learner_group", None)
+    if learner_group is None:
+        return
+    for group in (algo.env_runner_group, algo.eval_env_runner_group):
+        if group is None or group.num_remote_env_runners() == 0:
+            continue
+        # The runners hold the acting modules only (no critic).
+        module_ids = group.foreach_env_runner(
+            lambda r: list(r.module.keys()), local_env_runner=False)[0]
+        state = learner_group.get_state(
+            components=[f"learner/rl_module/{m}" for m in module_ids], inference_only=True)["learner"]
+        group.foreach_env_runner(lambda r, s=state: r.set_state(s), local_env_runner=False)
 
 
 def _verify_or_warn(path: Optional[Path]) -> None:

@@ -488,6 +488,14 @@ def test_evaluate_a_checkpoint_trained_with_remote_env_runners(env, env_config, 
             for mid in runner.module.keys():
                 for k, v in runner.module[mid].get_state().items():
                     np.testing.assert_allclose(np.asarray(v), np.asarray(learner_w[mid][k]))
+            # So do the remote training runners, from the restore on (not only after
+            # the next training iteration's sync).
+            remote = restored.env_runner_group.foreach_env_runner(
+                lambda r: {m: r.module[m].get_state() for m in r.module.keys()}, local_env_runner=False)
+            assert len(remote) == 1 and set(remote[0]) == set(runner.module.keys())
+            for mid, weights in remote[0].items():
+                for k, v in weights.items():
+                    np.testing.assert_allclose(np.asarray(v), np.asarray(learner_w[mid][k]), err_msg=f"{mid}/{k}")
         finally:
             restored.stop()
         env_results = result["env_runners"]
