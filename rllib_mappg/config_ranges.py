@@ -16,7 +16,13 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Any, Dict, Mapping, Optional, Sequence
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+
+#: numpy's ``np.random.seed`` takes seeds in [0, 2**32); RLlib hands it ``seed`` (the
+#: algorithm, each learner) and ``seed`` plus an offset (each env runner).
+SEED_LIMIT = 2**32
+#: What RLlib adds to the seed of an evaluation env runner, besides its index.
+EVALUATION_SEED_OFFSET = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -42,13 +48,14 @@ class Range:
         """The allowed values in words, e.g. "an int >= 1 or None"."""
         noun = {"int": "an int", "float": "a finite number", "bool": "true or false",
                 "lr": "a finite number"}[self.kind]
+        low, high = _bound_text(self.low), _bound_text(self.high)
         bounds = []
         if self.low is not None:
-            bounds.append(f"{'>' if self.low_open else '>='} {self.low:g}")
+            bounds.append(f"{'>' if self.low_open else '>='} {low}")
         if self.high is not None:
-            bounds.append(f"{'<' if self.high_open else '<='} {self.high:g}")
+            bounds.append(f"{'<' if self.high_open else '<='} {high}")
         if self.low is not None and self.high is not None:
-            noun += f" in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}" \
+            noun += f" in {'(' if self.low_open else '['}{low}, {high}" \
                     f"{')' if self.high_open else ']'}"
         elif bounds:
             noun += " " + bounds[0]
@@ -82,6 +89,13 @@ class Range:
         if self.high is not None and (value > self.high or (self.high_open and value == self.high)):
             return False
         return True
+
+
+def _bound_text(bound: Optional[float]) -> str:
+    # :g would print 2**32 as 4.29497e+09, which reads as a different limit.
+    if bound is None:
+        return ""
+    return str(bound) if isinstance(bound, int) else f"{bound:g}"
 
 
 def _is_schedule(value: Sequence[Any], rng: Range) -> bool:
@@ -121,7 +135,7 @@ COMMON_RANGES: Dict[str, Range] = {
     "num_gpus_per_learner": Range("float", low=0),
     "rollout_fragment_length": Range("int", low=1, also=("auto",)),
     "sample_timeout_s": Range("float", low=0, low_open=True, none_ok=True),
-    "seed": Range("int", low=0, none_ok=True),
+    "seed": Range("int", low=0, high=SEED_LIMIT, high_open=True, none_ok=True),
     "evaluation_interval": Range("int", low=1, none_ok=True),
     "evaluation_duration": Range("int", low=1, also=("auto",)),
     "evaluation_num_env_runners": Range("int", low=0),
@@ -155,6 +169,52 @@ def check_ranges(config: Any, ranges: Mapping[str, Range], name: str) -> None:
                     pass
             raise ValueError(
                 f"Invalid {name}: {key} must be {rng.describe()}, got {value!r}.{hint}")
+
+
+def check_seed(config: Any, name: str) -> None:
+    """Raises ValueError where RLlib would hand numpy a seed of 2**32 or more.
+
+    RLlib seeds env runner k with ``seed + k`` and, when the config evaluates
+    (``evaluation_interval`` set), evaluation env runner k with
+    ``seed + 1_000_000 + k``; numpy refuses those inside a started trial, so a seed
+    just below 2**32 passes the range check and fails only after Ray has started.
+    A seed that is not an int is left to ``check_ranges``.
+    """
+    seed = getattr(config, "seed", None)
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        return
+    offsets = [("env runner", int(getattr(config, "num_env_runners", 0) or 0))]
+    if getattr(config, "evaluation_interval", None):
+        eval_runners = int(getattr(config, "evaluation_num_env_runners", 0) or 0)
+        offsets.append(("evaluation env runner", EVALUATION_SEED_OFFSET + eval_runners))
+    what, offset = max(offsets, key=lambda item: item[1])
+    if seed + offset >= SEED_LIMIT:
+        raise ValueError(
+            f"Invalid {name}: seed must be <= {SEED_LIMIT - 1 - offset} with this config, got "
+            f"{seed}: RLlib seeds numpy with seed + {offset} in its last {what}, and numpy "
+            f"takes seeds < 2**32.")
+
+
+def first_non_finite(value: Any, path: str) -> Optional[Tuple[str, float]]:
+    """(key path, value) of the first inf or nan in ``value``, or None.
+
+    Dicts, lists and tuples are walked in order; ``path`` names ``value`` itself and
+    grows by ``.key`` and ``[index]``, e.g. ``config.model_config.hidden[0]``.
+    """
+    if isinstance(value, numbers.Real) and not isinstance(value, numbers.Integral):
+        return None if math.isfinite(value) else (path, float(value))
+    if isinstance(value, dict):
+        items = ((f"{path}.{k}" if isinstance(k, str) else f"{path}[{k!r}]", v)
+                 for k, v in value.items())
+    elif isinstance(value, (list, tuple)):
+        items = ((f"{path}[{i}]", v) for i, v in enumerate(value))
+    else:
+        return None
+    for child_path, child in items:
+        found = first_non_finite(child, child_path)
+        if found is not None:
+            return found
+    return None
 
 
 def options_table(ranges: Mapping[str, Range]) -> Dict[str, str]:

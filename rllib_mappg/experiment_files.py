@@ -30,6 +30,43 @@ class ExperimentFileError(ValueError):
     """A tuned-example file that cannot be read: says which file and what to change."""
 
 
+class _DuplicateKey(Exception):
+    def __init__(self, key: Any, first: Any, second: Any, top_level: bool) -> None:
+        super().__init__(key)
+        self.key, self.top_level = key, top_level
+        if first.line == second.line:
+            # A flow mapping, {N: 3, N: 4}: the line alone would not tell them apart.
+            self.where = f"line {first.line + 1}, columns {first.column + 1} and {second.column + 1}"
+        else:
+            self.where = f"lines {first.line + 1} and {second.line + 1}"
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a key repeated in one mapping: PyYAML keeps the last
+    one, so a second ``lr`` or a second experiment of the same name silently wins."""
+
+    def construct_document(self, node):
+        self._document_root = node
+        return super().construct_document(node)
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            first: Dict[Any, Any] = {}
+            for key_node, _ in node.value:
+                # `<<: *anchor` merges keys on purpose; the mapping's own keys override them.
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    earlier = first.setdefault(key, key_node)
+                except TypeError:
+                    continue  # an unhashable key: SafeLoader's own error names it
+                if earlier is not key_node:
+                    raise _DuplicateKey(key, earlier.start_mark, key_node.start_mark,
+                                        node is getattr(self, "_document_root", None))
+        return super().construct_mapping(node, deep=deep)
+
+
 def is_search_space(value: Any) -> bool:
     """Whether ``value`` is one of the YAML search-space forms (one-key mappings)."""
     return isinstance(value, dict) and len(value) == 1 and next(iter(value)) in SEARCH_SPACE_KEYS
@@ -67,9 +104,17 @@ def _read(root: _Root, rel: str, shown: str) -> Dict[str, Any]:
     if not node.is_file():
         raise ExperimentFileError(f"No such file: {shown}")
     try:
-        data = yaml.safe_load(node.read_text(encoding="utf-8"))
+        data = yaml.load(node.read_text(encoding="utf-8"), Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         raise ExperimentFileError(f"{shown} is not valid YAML: {e}")
+    except _DuplicateKey as e:
+        if e.top_level:
+            raise ExperimentFileError(
+                f"{shown}: experiment name {e.key!r} is used twice ({e.where}); only the last "
+                "would run. Give each experiment its own name.")
+        raise ExperimentFileError(
+            f"{shown}: key {e.key!r} appears twice in one mapping ({e.where}); only the last "
+            "would count. Remove one of them.")
     if not isinstance(data, dict) or not data:
         raise ExperimentFileError(
             f"{shown} must map an experiment name to {{run, env, stop, config}}, e.g.\n"

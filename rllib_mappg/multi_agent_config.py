@@ -14,6 +14,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import gymnasium as gym
 
+from rllib_mappg.config_ranges import check_seed, first_non_finite
 from rllib_mappg.envs import ENV_CREATORS, check_action_space, register_envs
 from rllib_mappg.memory_estimate import (
     GIB,
@@ -110,10 +111,22 @@ class MultiAgentEnvConfigMixin:
         # options and model_config, then the env, then RLlib's own checks.
         self._check_unknown_keys()
         self._check_own_options()
+        check_seed(self, type(self).__name__)
+        self._check_finite_nested_options()
         self._check_sampling_options()
         self._check_model_config(self._model_config if isinstance(self._model_config, dict) else {})
         self._set_policies_and_check_env()
         super().validate()
+
+    def _check_finite_nested_options(self) -> None:
+        # The range checks see only top-level options; an inf inside model_config or
+        # env_config otherwise surfaces as an OverflowError from int(inf).
+        model_config = self._model_config if isinstance(self._model_config, dict) else {}
+        for key, value in (("model_config", model_config), ("env_config", self.env_config)):
+            found = first_non_finite(value, key)
+            if found is not None:
+                raise ValueError(f"Invalid {type(self).__name__}: {found[0]} is {found[1]!r}; "
+                                 "every number in a config must be finite.")
 
     def _check_own_options(self) -> None:
         """Raises ValueError for an out-of-range option of the algorithm."""

@@ -308,6 +308,17 @@ def test_interrupted_run_exits_130_and_resumes_from_its_checkpoint(tmp_path):
     ('{"lr": {"grid_search": [0.001, -0.5]}}', r"search space lr = -0.5.*lr must be"),
     ('{"env_config": {"N": 100}, "train_batch_size_per_learner": 3200}', "needs at least [0-9.]+ GiB .*100 agents.*Lower the number of agents"),
     ('{"num_envs_per_env_runner": 100000}', "100000 sub-envs .* samples 100 env steps"),
+    # numpy's np.random.seed takes seeds < 2**32; RLlib adds the env runner's index.
+    ('{"seed": 4294967296}', r"seed must be an int in \[0, 4294967296\) \(or None\), got 4294967296\."),
+    ('{"seed": 4294967295, "num_env_runners": 2}',
+     r"seed must be <= 4294967293 with this config, got 4294967295: RLlib seeds numpy with seed \+ 2"),
+    ('{"seed": 4294000000, "evaluation_interval": 1}',
+     r"seed must be <= 4293967295 .* seed \+ 1000000 in its last evaluation env runner"),
+    ('{"model_config": {"hidden": [Infinity, 16]}}',
+     r"config\.model_config\.hidden\[0\] is inf; every number in a config must be finite"),
+    ('{"env_config": {"max_cycles": NaN}}', r"config\.env_config\.max_cycles is nan;"),
+    ('{"lr": -Infinity}', r"config\.lr is -inf;"),
+    ('{"aux_interval": {"grid_search": [2, 1e999]}}', r"config\.aux_interval\.grid_search\[1\] is inf;"),
 ])
 def test_bad_values_exit_2_naming_the_key_before_anything_is_written(tmp_path, capsys, override, match):
     import re
@@ -353,3 +364,42 @@ def test_storage_path_below_a_file_fails_before_ray_starts(tmp_path, capsys):
                              str(storage))
         assert code == 2 and f"{blocker} is a file, not a directory" in err, err
     assert blocker.read_text() == "x"
+
+
+@pytest.mark.parametrize("old,new,match", [
+    ("num_epochs: 1", "num_epochs: 1\n    seed: 4294967296", r"seed must be an int in \[0, 4294967296\)"),
+    ("hidden: [16, 16]", "hidden: [16, .inf]", r"config\.model_config\.hidden\[1\] is inf;"),
+    ("N: 3}", "N: 3, max_cycles: .nan}", r"config\.env_config\.max_cycles is nan;"),
+    ("num_epochs: 1", "num_epochs: 1\n    lr: 0.001\n    num_epochs: 2",
+     r"key 'num_epochs' appears twice in one mapping \(lines 9 and 11\); only the last would count"),
+    ("N: 3}", "N: 3, N: 6}", r"key 'N' appears twice in one mapping \(line 7, columns 46 and 52\)"),
+])
+def test_bad_values_in_the_yaml_file_exit_2_before_anything_is_written(tmp_path, capsys, old, new, match):
+    import re
+
+    storage = tmp_path / "runs"
+    assert old in TINY
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY.replace(old, new, 1)),
+                         "--storage-path", str(storage))
+    lines = [line for line in err.splitlines() if line.startswith("rllib: error:")]
+    assert code == 2 and len(lines) == 1 and re.search(match, lines[0]), err
+    assert not storage.exists()
+
+
+def test_a_duplicate_experiment_name_exits_2_naming_both_lines(tmp_path, capsys):
+    storage = tmp_path / "runs"
+    two = TINY + TINY.replace("training_iteration: 2", "training_iteration: 3")
+    code, err = run_main(capsys, "train", "file", write(tmp_path, two), "--storage-path", str(storage))
+    assert code == 2, err
+    assert "experiment name 'tiny-spread' is used twice (lines 1 and 16); only the last would run" in err
+    assert not storage.exists()
+
+
+def test_a_negative_checkpoint_freq_exits_2_before_anything_is_written(tmp_path, capsys):
+    storage = tmp_path / "runs"
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY), "--storage-path",
+                         str(storage), "--checkpoint-freq", "-1")
+    assert code == 2
+    assert err.strip() == ("rllib: error: --checkpoint-freq must be >= 0 (0: checkpoint only at "
+                           "the end), got -1.")
+    assert not storage.exists()

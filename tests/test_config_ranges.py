@@ -4,7 +4,15 @@ import math
 
 import pytest
 
-from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges, options_table
+from rllib_mappg.config_ranges import (
+    COMMON_RANGES,
+    SEED_LIMIT,
+    Range,
+    check_ranges,
+    check_seed,
+    first_non_finite,
+    options_table,
+)
 
 
 class Cfg:
@@ -57,3 +65,56 @@ def test_defaults_of_every_config_are_in_range():
 def test_options_table_reads_in_words():
     table = options_table({"n": Range("int", low=1, none_ok=True)})
     assert table == {"n": "an int >= 1 (or None)"}
+
+
+def test_seed_is_below_numpys_limit():
+    assert SEED_LIMIT == 2**32
+    check_ranges(Cfg(seed=2**32 - 1), COMMON_RANGES, "X")
+    with pytest.raises(ValueError) as info:
+        check_ranges(Cfg(seed=2**32), COMMON_RANGES, "MAPPGConfig")
+    # The bound as an exact int: ":g" would print 4.29497e+09.
+    assert str(info.value) == ("Invalid MAPPGConfig: seed must be an int in [0, 4294967296) "
+                               "(or None), got 4294967296.")
+
+
+def test_seed_leaves_room_for_the_env_runner_offsets_rllib_adds():
+    # RLlib seeds numpy with seed + k in env runner k, + 1_000_000 in evaluation runners.
+    check_seed(Cfg(seed=2**32 - 1, num_env_runners=0), "X")
+    check_seed(Cfg(seed=2**32 - 3, num_env_runners=2), "X")
+    with pytest.raises(ValueError, match=r"^Invalid X: seed must be <= 4294967293 with this "
+                                         r"config, got 4294967294: RLlib seeds numpy with "
+                                         r"seed \+ 2 in its last env runner"):
+        check_seed(Cfg(seed=2**32 - 2, num_env_runners=2), "X")
+    evaluating = dict(num_env_runners=2, evaluation_interval=1, evaluation_num_env_runners=1)
+    check_seed(Cfg(seed=2**32 - 1_000_002, **evaluating), "X")
+    with pytest.raises(ValueError, match=r"seed \+ 1000001 in its last evaluation env runner"):
+        check_seed(Cfg(seed=2**32 - 1_000_001, **evaluating), "X")
+    # Without evaluation_interval nothing evaluates during training.
+    check_seed(Cfg(seed=2**32 - 1_000_001, **{**evaluating, "evaluation_interval": None}), "X")
+    # Not an int, or None: check_ranges' business.
+    for seed in (None, "7", 1.5, True):
+        check_seed(Cfg(seed=seed, num_env_runners=2), "X")
+
+
+def test_first_non_finite_names_the_key_path():
+    config = {"lr": 1e-3, "n": 2**70, "model_config": {"hidden": [64, 64], "act": "relu"},
+              "env_config": {"weights": (1.0, {"w": math.nan})}, 3: [math.inf]}
+    path, value = first_non_finite(config, "config")
+    assert path == "config.env_config.weights[1].w" and math.isnan(value)
+    assert first_non_finite({3: [-math.inf]}, "config") == ("config[3][0]", -math.inf)
+    assert first_non_finite({"a": [1, 2.5, None, "inf", True]}, "config") is None
+
+
+def test_validate_refuses_non_finite_numbers_in_model_and_env_config():
+    from rllib_mappg import MADDPGConfig, MAPPGConfig
+
+    for cfg in (MAPPGConfig(), MADDPGConfig()):
+        name = type(cfg).__name__
+        cfg.rl_module(model_config={"hidden": [math.inf]})
+        with pytest.raises(ValueError, match=rf"^Invalid {name}: model_config\.hidden\[0\] is "
+                                             r"inf; every number in a config must be finite\.$"):
+            cfg.validate()
+    cfg = MAPPGConfig().environment("mpe", env_config={"scenario": "simple_spread_v3",
+                                                        "max_cycles": -math.inf})
+    with pytest.raises(ValueError, match=r"env_config\.max_cycles is -inf"):
+        cfg.validate()

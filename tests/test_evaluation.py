@@ -309,6 +309,35 @@ def test_cli_errors_exit_2_with_a_message(checkpoint, ppo_checkpoint, tmp_path, 
     assert not out
 
 
+@pytest.mark.parametrize("argv,message", [
+    (["--seed", "99999999999999999999"],
+     "--seed must be < 2**32 = 4294967296 (numpy's seed limit), got 99999999999999999999."),
+    (["--seed", "4294967296"], "--seed must be < 2**32 = 4294967296 (numpy's seed limit), got 4294967296."),
+    (["--episodes", "1000000000"],
+     "--episodes must be <= 100000, got 1000000000; for more, run it again with --seed raised "
+     "by 100000 (episode i is seeded with seed + i)."),
+    (["--env-config", '{"max_cycles": Infinity}'],
+     "--env-config: env_config.max_cycles is inf; every number in a config must be finite."),
+])
+def test_flag_bounds_exit_2_before_the_checkpoint_is_read(tmp_path, capsys, argv, message):
+    out_file = tmp_path / "eval.json"
+    # A missing checkpoint: the flag is refused before anything is loaded or written.
+    code, out, err = run_cli(capsys, tmp_path / "missing", *argv, "--output", out_file)
+    assert (code, out, err) == (2, "", f"rllib: error: {message}\n")
+    assert not out_file.exists()
+
+
+def test_rllib_evaluate_states_its_bounds_and_checks_them_from_main(tmp_path, capsys):
+    from rllib_mappg import cli
+
+    parser = argparse.ArgumentParser(prog="rllib evaluate")
+    add_evaluate_arguments(parser)
+    assert "1 to 100000" in " ".join(parser.format_help().split())
+    assert "0 <= seed < 2**32" in " ".join(parser.format_help().split())
+    assert cli.main(["evaluate", str(tmp_path / "missing"), "--seed", str(2**70)]) == 2
+    assert "--seed must be < 2**32" in capsys.readouterr().err
+
+
 def test_explore_and_no_explore_are_exclusive(capsys):
     parser = argparse.ArgumentParser()
     add_evaluate_arguments(parser)

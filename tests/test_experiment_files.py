@@ -130,3 +130,41 @@ def test_packaged_reader_resolves_bases_like_the_file_reader():
     for name in ("mappo_spread.yaml", "sweeps/mappg_spread_seeds.yaml", "cluster/mappg_walker_32cpu.yaml"):
         (from_disk,) = load_experiment_file(TUNED / name).values()
         assert load_packaged_experiment(TUNED, name) == from_disk
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("x:\n  run: MAPPG\n  config:\n    lr: 0.1\n    gamma: 0.9\n    lr: 0.2\n",
+     "key 'lr' appears twice in one mapping (lines 4 and 6); only the last would count. "
+     "Remove one of them."),
+    ("x:\n  run: MAPPG\n  config:\n    env_config:\n      N: 3\n      N: 6\n",
+     "key 'N' appears twice in one mapping (lines 5 and 6)"),
+    ("x:\n  run: MAPPG\n  run: MAPPO\n", "key 'run' appears twice in one mapping (lines 2 and 3)"),
+    ("x:\n  config: {lr: 0.1, lr: 0.2}\n",
+     "key 'lr' appears twice in one mapping (line 2, columns 12 and 21)"),
+    ("a:\n  run: MAPPG\nb:\n  run: MAPPG\na:\n  run: MAPPO\n",
+     "experiment name 'a' is used twice (lines 1 and 5); only the last would run. Give each "
+     "experiment its own name."),
+])
+def test_duplicate_keys_and_experiment_names_are_refused_with_their_lines(tmp_path, text, needle):
+    path = write(tmp_path / "dup.yaml", text)
+    with pytest.raises(ExperimentFileError) as e:
+        load_experiment_file(path)
+    assert str(e.value).startswith(f"{path}: {needle}")
+    assert "\n" not in str(e.value)
+
+
+def test_a_duplicate_key_in_a_base_file_names_the_base(tmp_path):
+    write(tmp_path / "base.yaml", "b:\n  run: MAPPG\n  config:\n    lr: 1\n    lr: 2\n")
+    child = write(tmp_path / "child.yaml", {"c": {"base": "base.yaml"}})
+    with pytest.raises(ExperimentFileError, match=r"base\.yaml: key 'lr' appears twice in one "
+                                                  r"mapping \(lines 4 and 5\).*\(the base of "
+                                                  r"experiment 'c' in .*child\.yaml\)"):
+        load_experiment_file(child)
+
+
+def test_yaml_merge_keys_still_override_without_an_error(tmp_path):
+    # `<<: *anchor` then the same key is YAML's way to override a merged value.
+    path = write(tmp_path / "merge.yaml", "x:\n  run: MAPPG\n  stop: &s {training_iteration: 2}\n"
+                                          "  config:\n    <<: *s\n    training_iteration: 3\n")
+    (exp,) = load_experiment_file(path).values()
+    assert exp["config"] == {"training_iteration": 3}

@@ -16,6 +16,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 from rllib_mappg.cli_common import CLIError, importable, parse_json_object  # noqa: F401  (CLIError re-exported)
 from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
+from rllib_mappg.config_ranges import first_non_finite
 from rllib_mappg.experiment_files import ExperimentFileError, deep_update, load_experiment_file
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
 from rllib_mappg.cli.progress import (  # noqa: F401 (public: iteration_line, progress_text)
@@ -71,6 +72,11 @@ def validate_experiment(exp: Dict[str, Any]) -> None:
         exp["stop"] = check_stop(dict(exp.get("stop") or {}))
     except ValueError as e:
         raise CLIError(str(e))
+    # Before the search spaces resolve, so the path names what the file or --config says.
+    found = first_non_finite(exp.get("config") or {}, "config")
+    if found is not None:
+        raise CLIError(f"Invalid config for {exp['run']}: {found[0]} is {found[1]!r}; every "
+                       "number in a config must be finite.")
     algo_cls = _algo_classes()[exp["run"]]
     for path, config_dict in variants_to_validate(dict(exp.get("config") or {})):
         if exp.get("env") is not None:
@@ -324,6 +330,12 @@ def train_file_experiments(args: argparse.Namespace) -> Dict[str, Dict[str, Any]
 
 
 def cmd_train_file(args: argparse.Namespace) -> int:
+    """``rllib train file``: checks every flag and experiment, then runs each one.
+    Returns the worst exit status of the experiments."""
+    if args.checkpoint_freq < 0:
+        # Tune refuses it only inside tuner.fit(), after Ray has started.
+        raise CLIError(f"--checkpoint-freq must be >= 0 (0: checkpoint only at the end), "
+                       f"got {args.checkpoint_freq}.")
     check_storage_path(os.path.abspath(os.path.expanduser(args.storage_path)))
     experiments = train_file_experiments(args)
     status = 0

@@ -10,6 +10,11 @@ from pathlib import Path
 from typing import Any, Mapping, Optional
 
 from rllib_mappg.cli_common import CLIError, parse_json_object
+from rllib_mappg.config_ranges import SEED_LIMIT, first_non_finite
+
+#: The most episodes one ``rllib evaluate`` runs: a few zeros too many would otherwise
+#: run for days in one process (100000 1000-step MaMuJoCo episodes already take hours).
+MAX_EPISODES = 100_000
 
 
 def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,7 +22,7 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="Algorithm checkpoint directory, e.g. "
                         ".../<trial>/checkpoint_000000 (never written to)")
     parser.add_argument("--episodes", type=int, default=10, metavar="N",
-                        help="Number of episodes (default 10)")
+                        help=f"Number of episodes, 1 to {MAX_EPISODES} (default 10)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--explore", dest="explore", action="store_true",
                       help="Sample actions from the policy distribution")
@@ -32,7 +37,8 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true",
                         help="Overwrite --output / --video if they exist")
     parser.add_argument("--seed", type=int, default=0,
-                        help="Episode i resets the env with seed + i (default 0)")
+                        help="Episode i resets the env with seed + i; 0 <= seed < 2**32, "
+                        "numpy's limit (default 0)")
     parser.add_argument("--video", metavar="FILE",
                         help="Record the first episode to FILE (.gif, or .mp4 with the "
                         "'video' extra); MaMuJoCo renders offscreen (MUJOCO_GL=egl by default "
@@ -101,10 +107,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     existing ``--output`` is kept unless ``--force`` is given.
     """
     env_config = parse_json_object(args.env_config, "--env-config", '{"max_cycles": 50}')
+    found = first_non_finite(env_config, "env_config")
+    if found is not None:
+        raise CLIError(f"--env-config: {found[0]} is {found[1]!r}; every number in a config "
+                       "must be finite.")
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}.")
+    if args.episodes > MAX_EPISODES:
+        raise CLIError(f"--episodes must be <= {MAX_EPISODES}, got {args.episodes}; for more, "
+                       f"run it again with --seed raised by {MAX_EPISODES} (episode i is "
+                       "seeded with seed + i).")
     if args.seed < 0:
         raise CLIError(f"--seed must be >= 0, got {args.seed}.")
+    if args.seed >= SEED_LIMIT:
+        # Training's seed limit too; past 2**64 torch.manual_seed failed once the checkpoint
+        # had loaded, with "Overflow when unpacking long long", naming no flag.
+        raise CLIError(f"--seed must be < 2**32 = {SEED_LIMIT} (numpy's seed limit), "
+                       f"got {args.seed}.")
     trust = bool(getattr(args, "trust_unverified", False))
     from rllib_mappg.checkpoints import read_checkpoint
     from rllib_mappg.evaluation import evaluate_checkpoint
