@@ -11,13 +11,15 @@ another in this process, episode i reset with seed + i), greedy and with ``--exp
 beside them the training team return that the run logged (``env_runners/
 team_episode_return_mean``, a mean over the last episodes) averaged over the 10
 iterations up to the checkpoint. A trial's label is its folder's experiment name (the
-parent folder), e.g. ``gru_mappo_s0``.
+parent folder), e.g. ``gru_mappo_s0``, or the folder itself where it holds
+``progress.csv.gz`` (a trial a study kept under ``results/<study>/kept/<label>``).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import gzip
 import json
 import sys
 from pathlib import Path
@@ -29,10 +31,19 @@ STEPS = "num_env_steps_sampled_lifetime"
 TRAIN_RETURN = "env_runners/team_episode_return_mean"
 
 
+def progress_rows(trial: Path) -> List[Dict[str, str]]:
+    """The rows of a trial's ``progress.csv`` (or of the ``progress.csv.gz`` a study kept)."""
+    plain = trial / "progress.csv"
+    if plain.is_file():
+        with open(plain, newline="", encoding="utf-8") as f:
+            return list(csv.DictReader(f))
+    with gzip.open(trial / "progress.csv.gz", "rt", newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
 def checkpoint_steps(trial: Path) -> List[tuple]:
     """[(env steps, training iteration, checkpoint dir)] of a trial, by iteration."""
-    with open(trial / "progress.csv", newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
+    rows = progress_rows(trial)
     steps_at = {int(float(r["training_iteration"])): int(float(r[STEPS])) for r in rows}
     out = []
     for ck in sorted(trial.glob("checkpoint_*")):
@@ -46,8 +57,7 @@ def checkpoint_steps(trial: Path) -> List[tuple]:
 
 
 def training_return(trial: Path, iteration: int, window: int = 10) -> float:
-    with open(trial / "progress.csv", newline="", encoding="utf-8") as f:
-        rows = [r for r in csv.DictReader(f) if int(float(r["training_iteration"])) <= iteration]
+    rows = [r for r in progress_rows(trial) if int(float(r["training_iteration"])) <= iteration]
     values = [float(r[TRAIN_RETURN]) for r in rows[-window:] if r.get(TRAIN_RETURN)]
     return float(np.mean(values)) if values else float("nan")
 
@@ -66,7 +76,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         p.error("--episodes must be >= 1")
     trials = [Path(t) for t in args.trials]
     for t in trials:
-        if not (t / "progress.csv").is_file():
+        if not ((t / "progress.csv").is_file() or (t / "progress.csv.gz").is_file()):
             p.error(f"{t} holds no progress.csv: pass Tune trial folders")
 
     from rllib_mappg.evaluation import evaluate_checkpoint
@@ -82,7 +92,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             scores = {mode: evaluate_checkpoint(ck, episodes=args.episodes, explore=mode == "sampled",
                                                 seed=args.seed)
                       for mode in ("greedy", "sampled")}
-            rows.append({"trial": trial.parent.name, "budget": budget, "env_steps": steps,
+            label = trial.name if (trial / "progress.csv.gz").is_file() else trial.parent.name
+            rows.append({"trial": label, "budget": budget, "env_steps": steps,
                          "checkpoint": str(ck), "training": training_return(trial, it),
                          **{m: {"mean": s["team_return"]["mean"], "returns": s["returns"],
                                 "lengths": s["lengths"]} for m, s in scores.items()}})
