@@ -116,6 +116,20 @@ def _local_dir(path: Any, filesystem: Any = None) -> Optional[Path]:
     return Path(os.path.abspath(os.path.expanduser(str(path))))
 
 
+def _absolute(path: Any, filesystem: Any = None) -> Any:
+    """A local ``path`` as an absolute one (``~`` expanded); anything else unchanged.
+
+    RLlib hands paths to ``pyarrow.fs.FileSystem.from_uri``, which refuses a
+    relative one ("URI has empty scheme") and does not expand ``~``; the manifest
+    check already reads the expanded path, so RLlib now reads the same files.
+    Absolute paths and "" (RLlib's own error) pass as they are.
+    """
+    local = _local_dir(path, filesystem)
+    if local is None or not os.fspath(path) or os.path.isabs(os.fspath(path)):
+        return path
+    return str(local)
+
+
 class VerifiedCheckpointMixin:
     """Checkpoints with a content manifest, checked on every way back in.
 
@@ -127,12 +141,18 @@ class VerifiedCheckpointMixin:
     and from the newest intact checkpoint of the trial in place of a damaged one,
     with a warning: the iteration counter comes from the restored state. A
     checkpoint without a manifest (RLlib's own, or from an older version of this
-    package) loads as before, with a warning.
+    package) loads as before, with a warning. All three take a relative local path
+    (or one starting with ``~``), which RLlib alone refuses. RLlib's
+    ``Algorithm.from_checkpoint`` on its base class reads the path before it knows
+    the class, so it still needs an absolute one (docs/evaluation.md).
 
     Mix in before ``Algorithm``.
     """
 
     def save_to_path(self, path=None, *, state=None, filesystem=None, **kwargs) -> str:
+        """RLlib's ``save_to_path``, then the manifest of what it wrote."""
+        if path is not None:
+            path = _absolute(path, filesystem)
         path = super().save_to_path(path, state=state, filesystem=filesystem, **kwargs)
         local = _local_dir(path, filesystem)
         if local is not None and local.is_dir():
@@ -141,10 +161,15 @@ class VerifiedCheckpointMixin:
 
     @classmethod
     def from_checkpoint(cls, path, filesystem=None, **kwargs):
+        """RLlib's ``from_checkpoint``, after checking the checkpoint's manifest."""
+        path = _absolute(path, filesystem)
         _verify_or_warn(_local_dir(path, filesystem))
         return super().from_checkpoint(path, filesystem, **kwargs)
 
     def restore_from_path(self, path, *args, **kwargs):
+        """RLlib's ``restore_from_path``, after checking the checkpoint's manifest;
+        then every remote env runner gets the restored weights."""
+        path = _absolute(path, kwargs.get("filesystem"))
         local = _local_dir(path, kwargs.get("filesystem"))
         if local is not None and isinstance(kwargs.get("component"), str):
             local = local / kwargs["component"]

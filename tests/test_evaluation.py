@@ -538,6 +538,35 @@ def test_relative_checkpoint_paths_work(checkpoint, monkeypatch, capsys):
     assert code == 0 and str(checkpoint) in out, err
 
 
+def test_relative_paths_in_from_checkpoint_restore_and_save(checkpoint, tmp_path, monkeypatch):
+    import shutil
+
+    import pyarrow
+    from ray.rllib.algorithms.algorithm import Algorithm
+
+    from rllib_mappg.algorithms.mappg.mappg import MAPPG
+    from rllib_mappg.checkpoint_manifest import is_intact
+
+    shutil.copytree(checkpoint, tmp_path / "ck")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    algo = MAPPG.from_checkpoint("ck")
+    try:
+        assert algo.training_iteration == 1
+        algo.restore_from_path("./ck")
+        algo.restore_from_path("~/ck")
+        assert algo.save_to_path("copy") == str(tmp_path / "copy")
+        assert is_intact(tmp_path / "copy")
+    finally:
+        algo.stop()
+    # RLlib's base class reads the path before it dispatches to the checkpoint's
+    # class; docs/evaluation.md says so (this fails once RLlib takes relative paths).
+    with pytest.raises(pyarrow.lib.ArrowInvalid, match="URI has empty scheme"):
+        Algorithm.from_checkpoint("ck")
+    assert ("`Algorithm.from_checkpoint` on RLlib's base class needs an absolute path"
+            in " ".join(EVALUATION_DOC.split()))
+
+
 # ------------------------------------------------------------------- videos
 def read_gif(path: Path) -> np.ndarray:
     import imageio.v3 as iio
