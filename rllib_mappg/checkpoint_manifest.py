@@ -9,7 +9,9 @@ resume and ``rllib evaluate`` check it before reading anything, and name the dam
 file and the newest intact checkpoint beside it to fall back to.
 
 RLlib's own files are left as they are; files added later (Tune's metadata) are
-not listed and not checked.
+not listed and not checked. The manifest also records its format and the
+rllib-mappg version that wrote it; a manifest of a newer format than this version
+reads is refused with a message to upgrade; one without a format reads as format 1.
 """
 
 from __future__ import annotations
@@ -20,7 +22,12 @@ import os
 from pathlib import Path
 from typing import Any, Dict, Optional
 
+from rllib_mappg import __version__
+
 MANIFEST_FILE = "rllib_mappg_manifest.json"
+#: The manifest format this version writes and the newest it reads. Bump it only for
+#: a change an older reader would misread; fields older readers ignore (as
+#: ``rllib_mappg_version`` was) need no bump.
 MANIFEST_FORMAT = 1
 #: How far up from a component's directory (``learner_group/learner/rl_module/<id>``)
 #: to look for its checkpoint's manifest.
@@ -45,6 +52,26 @@ class CheckpointDamagedError(ValueError):
         super().__init__(f"Checkpoint {checkpoint} is damaged: {file} {problem}.{where}")
 
 
+class CheckpointFormatError(ValueError):
+    """A checkpoint's manifest is of a newer format than this rllib-mappg reads.
+
+    Attributes: ``checkpoint`` (the directory), ``manifest_format`` and
+    ``written_by`` (the rllib-mappg version the manifest names, or None).
+    """
+
+    def __init__(self, checkpoint: Path, manifest_format: int, written_by: Optional[str]):
+        self.checkpoint, self.manifest_format, self.written_by = \
+            checkpoint, manifest_format, written_by
+        who = f"rllib-mappg {written_by}" if written_by else "a newer rllib-mappg"
+        # The package is installed from a clone as often as from an index, so the
+        # message names the version to get rather than one way to get it.
+        to = f" to {written_by} or newer" if written_by else ""
+        super().__init__(
+            f"Checkpoint {checkpoint} was written by {who} (manifest format "
+            f"{manifest_format}); this rllib-mappg {__version__} reads manifest format "
+            f"{MANIFEST_FORMAT} at most. Upgrade rllib-mappg{to} to load it.")
+
+
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with path.open("rb") as f:
@@ -61,8 +88,8 @@ def write_manifest(checkpoint: Any, *, training_iteration: int) -> Path:
         if path.is_file() and not path.is_symlink() and path.name != MANIFEST_FILE:
             rel = path.relative_to(root).as_posix()
             files[rel] = {"size": path.stat().st_size, "sha256": _sha256(path)}
-    manifest = {"format": MANIFEST_FORMAT, "training_iteration": int(training_iteration),
-                "files": files}
+    manifest = {"format": MANIFEST_FORMAT, "rllib_mappg_version": __version__,
+                "training_iteration": int(training_iteration), "files": files}
     target = root / MANIFEST_FILE
     tmp = root / f".{MANIFEST_FILE}.tmp"
     tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
@@ -85,11 +112,32 @@ def _read_manifest(root: Path) -> Optional[Dict[str, Any]]:
         return None
     if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
         return None
+    fmt = manifest.get("format", 1)
+    # bool is an int to isinstance; a format of true is as unreadable as one of "x".
+    if isinstance(fmt, bool) or not isinstance(fmt, int) or fmt < 1:
+        return None
     return manifest
+
+
+def _newer_format(root: Path, manifest: Dict[str, Any]) -> Optional[CheckpointFormatError]:
+    """The error to raise for a manifest this version cannot read, or None.
+
+    Its file entries may mean something else in a newer format, so none are checked.
+    """
+    fmt = manifest.get("format", 1)
+    if fmt <= MANIFEST_FORMAT:
+        return None
+    written_by = manifest.get("rllib_mappg_version")
+    return CheckpointFormatError(root, fmt, written_by if isinstance(written_by, str) else None)
 
 
 def _problem(root: Path, manifest: Dict[str, Any], under: str = "") -> Optional[tuple]:
     """(file, problem) of the first damaged file below ``under``, or None."""
+    if not manifest["files"]:
+        # write_manifest runs after RLlib's files are written, so an empty list means
+        # the manifest was rewritten or written for an empty directory: nothing in
+        # the checkpoint is vouched for.
+        return MANIFEST_FILE, "lists no files"
     for rel, entry in sorted(manifest["files"].items()):
         if under and not (rel == under or rel.startswith(under + "/")):
             continue
@@ -105,7 +153,8 @@ def _problem(root: Path, manifest: Dict[str, Any], under: str = "") -> Optional[
 
 
 def is_intact(checkpoint: Any) -> bool:
-    """True if ``checkpoint`` has a manifest and every file in it matches."""
+    """True if ``checkpoint`` has a manifest of a format this version reads, listing
+    at least one file, and every file in it matches."""
     root = Path(checkpoint)
     return (root / MANIFEST_FILE).is_file() and _damage(root) is None
 
@@ -146,13 +195,18 @@ def verify_checkpoint(path: Any) -> Optional[Dict[str, Any]]:
 
     Raises:
         CheckpointDamagedError: a listed file is missing, has another size or
-            another content hash; the message names it and the fallback.
+            another content hash, or the manifest is unreadable or lists no files;
+            the message names it and the fallback.
+        CheckpointFormatError: the manifest is of a newer format than this version
+            reads (the message says to upgrade rllib-mappg).
     """
     target = Path(os.path.abspath(os.path.expanduser(str(path))))
     root = _find_manifest(target)
     if root is None:
         return None
     manifest = _read_manifest(root)
+    if manifest is not None and (newer := _newer_format(root, manifest)) is not None:
+        raise newer
     under = target.relative_to(root).as_posix() if target != root else ""
     problem = (MANIFEST_FILE, "is not readable") if manifest is None else \
         _problem(root, manifest, under)
@@ -181,9 +235,14 @@ def choose_restore_checkpoint(trial_dir: Path, registered: Optional[Path],
     Raises:
         CheckpointDamagedError: the registered checkpoint is damaged and nothing
             intact can replace it.
+        CheckpointFormatError: the registered checkpoint was written in a newer
+            manifest format (an older intact one would silently drop its iterations).
     """
     if registered is None:
         return None, 0, "from scratch (no checkpoint)"
+    manifest = _read_manifest(registered) if (registered / MANIFEST_FILE).is_file() else None
+    if manifest is not None and (newer := _newer_format(registered, manifest)) is not None:
+        raise newer
     damage = _damage(registered)
     by_iteration = sorted(((it, path) for path in trial_dir.glob("checkpoint_*")
                            if (it := manifest_iteration(path)) is not None and it <= last_logged),
@@ -206,10 +265,13 @@ def choose_restore_checkpoint(trial_dir: Path, registered: Optional[Path],
 
 
 def _damage(checkpoint: Path) -> Optional[tuple]:
-    """(file, problem) of a damaged checkpoint; None if intact or without a manifest."""
+    """(file, problem) of a damaged checkpoint, or of one whose manifest is of a newer
+    format (it cannot be checked); None if intact or without a manifest."""
     if not (checkpoint / MANIFEST_FILE).is_file():
         return None
     manifest = _read_manifest(checkpoint)
     if manifest is None:
         return MANIFEST_FILE, "is not readable"
+    if _newer_format(checkpoint, manifest) is not None:
+        return MANIFEST_FILE, f"is of manifest format {manifest['format']}, newer than this version reads"
     return _problem(checkpoint, manifest)

@@ -96,3 +96,80 @@ def test_unreadable_manifests_side_by_side_are_each_damage(tmp_path):
     with pytest.raises(CheckpointDamagedError, match="is not readable. No intact") as info:
         verify_checkpoint(second)
     assert info.value.fallback is None and not is_intact(first)
+
+
+def _rewrite(ck, **changes):
+    manifest = json.loads((ck / MANIFEST_FILE).read_text())
+    for key, value in changes.items():
+        if value is None:
+            manifest.pop(key, None)
+        else:
+            manifest[key] = value
+    (ck / MANIFEST_FILE).write_text(json.dumps(manifest))
+
+
+def test_manifest_records_its_format_and_the_package_version(tmp_path):
+    import rllib_mappg
+    from rllib_mappg.checkpoint_manifest import MANIFEST_FORMAT
+
+    manifest = json.loads((make(tmp_path / "checkpoint_000000", 1) / MANIFEST_FILE).read_text())
+    assert manifest["format"] == MANIFEST_FORMAT
+    assert manifest["rllib_mappg_version"] == rllib_mappg.__version__
+
+
+def test_a_manifest_of_an_earlier_version_without_format_or_version_still_verifies(tmp_path):
+    ck = make(tmp_path / "checkpoint_000000", 4)
+    _rewrite(ck, format=None, rllib_mappg_version=None)
+    assert verify_checkpoint(ck)["training_iteration"] == 4 and is_intact(ck)
+
+
+def test_a_newer_manifest_format_is_refused_with_the_upgrade_to_make(tmp_path):
+    from rllib_mappg.checkpoint_manifest import (
+        MANIFEST_FORMAT,
+        CheckpointFormatError,
+        choose_restore_checkpoint,
+    )
+
+    older = make(tmp_path / "checkpoint_000000", 3)
+    newer = make(tmp_path / "checkpoint_000001", 6)
+    _rewrite(newer, format=MANIFEST_FORMAT + 1, rllib_mappg_version="9.0.0")
+    message = (f"Checkpoint {newer} was written by rllib-mappg 9.0.0 (manifest format "
+               f"{MANIFEST_FORMAT + 1}); this rllib-mappg")
+    with pytest.raises(CheckpointFormatError, match="Upgrade rllib-mappg") as info:
+        verify_checkpoint(newer / "sub")
+    assert str(info.value).startswith(message) and info.value.written_by == "9.0.0"
+    # Not a fallback either: its files cannot be checked.
+    assert not is_intact(newer)
+    (older / "a.pkl").write_bytes(b"xyz")
+    with pytest.raises(CheckpointDamagedError, match="No intact checkpoint lies beside it"):
+        verify_checkpoint(older)
+    # A resume registered on it is refused, not moved to an older checkpoint.
+    (older / "a.pkl").write_bytes(b"abc")
+    with pytest.raises(CheckpointFormatError, match="Upgrade rllib-mappg"):
+        choose_restore_checkpoint(tmp_path, newer, 6, last_logged=6)
+    _rewrite(newer, rllib_mappg_version=None)
+    with pytest.raises(CheckpointFormatError, match="written by a newer rllib-mappg"):
+        verify_checkpoint(newer)
+
+
+@pytest.mark.parametrize("bad_format", ["2", 0, True, 1.5])
+def test_a_manifest_format_that_is_no_version_number_is_unreadable(tmp_path, bad_format):
+    ck = make(tmp_path / "checkpoint_000000", 1)
+    _rewrite(ck, format=bad_format)
+    with pytest.raises(CheckpointDamagedError, match=f"{MANIFEST_FILE} is not readable"):
+        verify_checkpoint(ck)
+    assert not is_intact(ck)
+
+
+def test_a_manifest_listing_no_files_is_not_intact(tmp_path):
+    from rllib_mappg.checkpoint_manifest import choose_restore_checkpoint
+
+    intact = make(tmp_path / "checkpoint_000000", 2)
+    emptied = make(tmp_path / "checkpoint_000001", 4)
+    _rewrite(emptied, files={})
+    assert not is_intact(emptied)
+    with pytest.raises(CheckpointDamagedError, match=f"{MANIFEST_FILE} lists no files") as info:
+        verify_checkpoint(emptied)
+    assert info.value.fallback == intact
+    chosen, it, note = choose_restore_checkpoint(tmp_path, emptied, 4, last_logged=4)
+    assert (chosen, it) == (intact, 2) and "is damaged" in note

@@ -403,3 +403,44 @@ def test_a_negative_checkpoint_freq_exits_2_before_anything_is_written(tmp_path,
     assert err.strip() == ("rllib: error: --checkpoint-freq must be >= 0 (0: checkpoint only at "
                            "the end), got -1.")
     assert not storage.exists()
+
+
+def test_resume_of_a_run_written_by_a_newer_version_exits_2_saying_to_upgrade(tmp_path, capsys,
+                                                                              monkeypatch):
+    from pathlib import Path as P
+
+    from ray import tune
+
+    import rllib_mappg.cli as cli
+    from rllib_mappg.checkpoint_manifest import CheckpointFormatError
+
+    (tmp_path / "runs" / "tiny-spread").mkdir(parents=True)
+    checkpoint = P(tmp_path / "runs" / "tiny-spread" / "trial" / "checkpoint_000000")
+
+    def newer(experiment_dir):
+        raise CheckpointFormatError(checkpoint, 2, "9.0.0")
+
+    # What restore_points raises for such a checkpoint (tests/test_checkpoint_manifest.py),
+    # without a Tune experiment to read it from.
+    monkeypatch.setattr(tune.Tuner, "can_restore", staticmethod(lambda path: True))
+    monkeypatch.setattr(cli, "trim_logs_to_restore_points", newer)
+    code, err = run_main(capsys, "train", "file", write(tmp_path, TINY),
+                         "--storage-path", str(tmp_path / "runs"), "--resume")
+    assert code == 2 and "Traceback" not in err
+    assert f"Checkpoint {checkpoint} was written by rllib-mappg 9.0.0" in err
+    assert "Upgrade rllib-mappg" in err and err.rstrip().endswith("Nothing was changed.")
+
+
+def test_reproduce_over_cells_written_by_a_newer_version_exits_2_saying_to_upgrade(
+        tmp_path, capsys, monkeypatch):
+    import rllib_mappg.experiments.runner as runner
+    from rllib_mappg.checkpoint_manifest import CheckpointFormatError
+
+    def newer(*args, **kwargs):
+        raise CheckpointFormatError(tmp_path / "checkpoint_000000", 2, None)
+
+    monkeypatch.setattr(runner, "run_studies", newer)
+    code, err = run_main(capsys, "reproduce", "--tasks", "spread_3", "--algos", "MAPPO",
+                         "--storage-path", str(tmp_path))
+    assert code == 2 and "Invalid reproduction config" not in err
+    assert "written by a newer rllib-mappg" in err and "Upgrade rllib-mappg" in err

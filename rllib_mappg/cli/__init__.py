@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
 from rllib_mappg.cli_common import CLIError, importable, parse_json_object  # noqa: F401  (CLIError re-exported)
-from rllib_mappg.checkpoint_manifest import CheckpointDamagedError
+from rllib_mappg.checkpoint_manifest import CheckpointDamagedError, CheckpointFormatError
 from rllib_mappg.config_ranges import first_non_finite
 from rllib_mappg.experiment_files import ExperimentFileError, deep_update, load_experiment_file
 from rllib_mappg.experiments.tune_logs import realign_progress_csv, trim_logs_to_restore_points
@@ -160,6 +160,8 @@ def run_experiment(name: str, exp: Dict[str, Any], *, storage_path: str,
             raise CLIError(
                 f"{e} Nothing was changed. Start a new run (without --resume, or in "
                 "another --storage-path), or restore the damaged file from a backup.")
+        except CheckpointFormatError as e:
+            raise CLIError(f"{e} Nothing was changed.")
         for trial_dir, (_, note) in restored.items():
             print(f"{trial_dir.name}: resuming {note}", flush=True)
         tuner = tune.Tuner.restore(experiment_dir, trainable=algo_cls, resume_errored=True)
@@ -378,6 +380,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         return 143 if _SIGTERM_RECEIVED else 130
     except CheckpointDamagedError as e:
         raise CLIError(f"{e} Nothing was changed; move that cell's folder aside to run it again.")
+    except CheckpointFormatError as e:
+        # A ValueError too, but no fault of the reproduction config.
+        raise CLIError(f"{e} Nothing was changed.")
     except ValueError as e:
         raise CLIError(f"Invalid reproduction config: {e}")
     metrics = {study.metric for study in studies}

@@ -35,6 +35,8 @@ def restore_points(experiment_dir: str) -> Dict[Path, Tuple[int, str]]:
     Raises:
         CheckpointDamagedError: a trial's checkpoint is damaged and no intact one
             lies beside it (raised before any log or marker is written).
+        CheckpointFormatError: a trial's checkpoint was written by a newer
+            rllib-mappg (likewise raised before anything is written).
     """
     from ray.tune import ExperimentAnalysis
     from ray.tune.experiment import Trial
