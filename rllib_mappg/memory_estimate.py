@@ -14,7 +14,8 @@ come on top.
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, Iterable
+from pathlib import Path
+from typing import Any, Dict, Iterable, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -68,21 +69,40 @@ def estimate_trial_bytes(*, agent_obs_bytes: Iterable[int], batch_env_steps: int
     return {"learner": learner, "env_runners": env_runners, "total": learner + env_runners}
 
 
-def available_bytes() -> int:
-    """Memory this machine can give a new trial now (psutil's "available")."""
-    import psutil
+#: Where Linux states the memory it can give new processes without swapping.
+MEMINFO = Path("/proc/meminfo")
 
+
+def available_bytes() -> Optional[int]:
+    """Memory this machine can give a new trial now, or None where it cannot be read.
+
+    The kernel's MemAvailable from /proc/meminfo (the number psutil's
+    ``virtual_memory().available`` reports on Linux). Elsewhere psutil, where it
+    imports: the package does not depend on it (Ray puts a copy of its own on the
+    path once imported).
+    """
+    try:
+        for line in MEMINFO.read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                kib = line.split()[1]
+                return int(kib) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import psutil
+    except ImportError:
+        return None
     return int(psutil.virtual_memory().available)
 
 
-def check_trial_fits_memory(estimate: Dict[str, int], available: int, *, what: str,
-                            name: str) -> None:
+def check_trial_fits_memory(estimate: Dict[str, int], available: Optional[int], *,
+                            what: str, name: str) -> None:
     """Raises ValueError when the estimate exceeds ``available`` bytes.
 
     ``what`` says where the numbers came from (agents, widths, batch); the message
-    adds what to lower.
+    adds what to lower. ``available`` None (not known on this machine): no check.
     """
-    if estimate["total"] <= available:
+    if available is None or estimate["total"] <= available:
         return
     raise ValueError(
         f"Invalid {name}: this trial needs at least {estimate['total'] / GIB:.1f} GiB "

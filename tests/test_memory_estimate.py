@@ -75,3 +75,34 @@ def test_maddpg_buffer_counts_the_state_once_per_transition():
     steps, buffered = config._memory_sizes(spaces)
     assert steps == config.env_steps_per_iteration
     assert buffered == 2 * config.replay_buffer_capacity * (8 * local + state)
+
+
+def test_available_memory_is_the_kernels_memavailable_without_psutil(tmp_path, monkeypatch):
+    import sys
+
+    import rllib_mappg.memory_estimate as me
+
+    meminfo = tmp_path / "meminfo"
+    meminfo.write_text("MemTotal:       24681184 kB\nMemFree:        1 kB\n"
+                       "MemAvailable:   19904524 kB\n")
+    monkeypatch.setattr(me, "MEMINFO", meminfo)
+    # The package does not depend on psutil: it must not be needed where /proc is.
+    monkeypatch.setitem(sys.modules, "psutil", None)
+    assert me.available_bytes() == 19904524 * 1024
+    # No /proc/meminfo and no psutil: unknown, and the memory check is skipped.
+    monkeypatch.setattr(me, "MEMINFO", tmp_path / "missing")
+    assert me.available_bytes() is None
+    check_trial_fits_memory({"learner": 1, "env_runners": 1, "total": 2**60}, None,
+                            what="x", name="MAPPGConfig")
+
+
+def test_the_real_meminfo_agrees_with_psutil():
+    import os
+
+    import rllib_mappg.memory_estimate as me
+
+    psutil = pytest.importorskip("psutil")
+    if not os.path.exists(me.MEMINFO):
+        pytest.skip("no /proc/meminfo on this system")
+    # Two reads a moment apart: equal up to what other processes did in between.
+    assert abs(me.available_bytes() - psutil.virtual_memory().available) < 2**28
