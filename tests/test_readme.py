@@ -17,13 +17,33 @@ def setup_commands():
     return [b.strip() for b in bash_blocks()[:2]]
 
 
-def test_readme_has_exactly_two_setup_commands_and_ci_runs_both():
-    main_cmd, test_cmd = setup_commands()
-    for cmd in (main_cmd, test_cmd):
+def quick_start_command():
+    section = README.split("\n## Quick start\n", 1)[1].split("\n## ", 1)[0]
+    (block,) = re.findall(r"```bash\n(.*?)```", section, flags=re.S)
+    return block.strip()
+
+
+def test_readme_install_test_and_quick_start_commands_are_what_ci_runs():
+    """A new user runs the install line, then the quick start: the install must not
+    train (or the quick start's folder would already exist), and CI runs all three
+    verbatim, the quick start after the install whose venv it needs."""
+    import shlex
+
+    install_cmd, test_cmd = setup_commands()
+    quick_cmd = quick_start_command()
+    for cmd in (install_cmd, test_cmd):
         assert "\n" not in cmd and cmd.startswith("python3 -m venv .venv")
-    assert "rllib train file" in main_cmd and "pytest" in test_cmd
+    assert install_cmd.endswith("&& rllib --version") and "rllib train" not in install_cmd
+    assert "pytest" in test_cmd
+    assert "\n" not in quick_cmd and quick_cmd.startswith("rllib train file ")
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
-    assert test_cmd in ci and main_cmd in ci
+    assert test_cmd in ci and install_cmd in ci and quick_cmd in ci
+    assert ci.index(install_cmd) < ci.index(quick_cmd)
+    # CI empties the quick start's storage path first and looks for its checkpoint there.
+    words = shlex.split(quick_cmd)
+    storage = words[words.index("--storage-path") + 1]
+    assert ci.index(f"rm -rf {storage}") < ci.index(install_cmd)
+    assert ci.index(f"ls {storage}/*/*/checkpoint_* >/dev/null") > ci.index(quick_cmd)
 
 
 def test_every_yaml_the_readme_names_exists_and_validates():
