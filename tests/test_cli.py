@@ -181,6 +181,52 @@ def test_name_and_stop_timesteps_override_the_file(tmp_path, capsys):
     assert code == 2 and "holds 2 (tiny-spread, tiny-two)" in err
 
 
+def test_another_agent_count_for_an_mpe_file_warns_once_and_keeps_the_run(capsys):
+    """Spread-6's 20M budget and settings stay when --config sets N: 4; one warning line
+    says so, and the run is still the one asked for."""
+    from rllib_mappg.cli import build_parser, train_file_experiments
+
+    spread6 = str(Path(__file__).resolve().parents[1] / "tuned_examples" / "mappg_spread6.yaml")
+
+    def warnings(*flags):
+        args = build_parser().parse_args(["train", "file", spread6, *flags])
+        experiments = train_file_experiments(args)
+        return experiments, [line for line in capsys.readouterr().err.splitlines()
+                             if line.startswith("warning:")]
+
+    experiments, lines = warnings("--config", '{"env_config": {"N": 4}}')
+    (exp,) = experiments.values()
+    assert exp["config"]["env_config"]["N"] == 4
+    assert exp["stop"] == {"num_env_steps_sampled_lifetime": 20_000_000}
+    assert lines == [f"warning: the budget (20,000,000 env steps) and settings of {spread6} were "
+                     "tuned for N=6 and stay as they are for --config's N=4 (--stop-timesteps "
+                     "sets another budget)."]
+    # With a budget of the user's own, only the settings are left to mention.
+    _, lines = warnings("--config", '{"env_config": {"N": 4}}', "--stop-timesteps", "1000")
+    assert lines == [f"warning: the settings of {spread6} were tuned for N=6 and stay as they "
+                     "are for --config's N=4."]
+    for flags in (["--config", '{"env_config": {"N": 6}}'], ["--config", '{"seed": 3}'], []):
+        assert warnings(*flags)[1] == [], flags
+
+
+def test_agent_count_warning_only_for_mpe_files_that_set_n():
+    from rllib_mappg.cli import agent_count_warning
+
+    def exp(env="mpe", n=3):
+        return {"env": env, "stop": {"training_iteration": 5},
+                "config": {"env_config": {"scenario": "simple_spread_v3", "N": n}}}
+
+    override = {"env_config": {"N": 5}}
+    assert agent_count_warning("f.yaml", exp(), override, False) == (
+        'warning: the budget ({"training_iteration": 5}) and settings of f.yaml were tuned for '
+        "N=3 and stay as they are for --config's N=5 (--stop-timesteps sets another budget).")
+    assert agent_count_warning("f.yaml", exp(env="mamujoco"), override, False) is None
+    # Speaker-Listener's N is null: there is no agent count of the file's to keep.
+    assert agent_count_warning("f.yaml", exp(n=None), override, False) is None
+    assert agent_count_warning("f.yaml", exp(n={"grid_search": [3, 6]}), override, False) is None
+    assert agent_count_warning("f.yaml", exp(), {"env_config": {"max_cycles": 50}}, False) is None
+
+
 def test_a_missing_logger_package_names_its_extra(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "wandb", None)
     monkeypatch.setitem(sys.modules, "mlflow", None)

@@ -9,6 +9,7 @@ result.json, TensorBoard events, checkpoints) under ``--storage-path``.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from pathlib import Path
@@ -300,6 +301,34 @@ def _first_line(error: BaseException) -> str:
     return lines[-1] if lines else repr(error)
 
 
+def agent_count_warning(label: str, exp: Dict[str, Any], config_override: Dict[str, Any],
+                        stop_overridden: bool) -> Optional[str]:
+    """One warning line when ``--config`` gives an MPE file's experiment another agent
+    count ``N`` than the file's, else None. A warning, not an error: other counts are a
+    legitimate use, but budget, batch and annealing were chosen for the file's N and
+    nothing rescales them, which a user would not otherwise notice."""
+    if exp.get("env") != "mpe":
+        return None
+    file_env = (exp.get("config") or {}).get("env_config")
+    new_env = config_override.get("env_config")
+    if not isinstance(file_env, dict) or not isinstance(new_env, dict) or "N" not in new_env:
+        return None
+    file_n, new_n = file_env.get("N"), new_env["N"]
+    if isinstance(file_n, bool) or not isinstance(file_n, int) or new_n == file_n:
+        return None
+    shown = json.dumps(new_n)
+    if stop_overridden:
+        return (f"warning: the settings of {label} were tuned for N={file_n} and stay as they "
+                f"are for --config's N={shown}.")
+    stop = dict(exp.get("stop") or {})
+    steps = stop.get("num_env_steps_sampled_lifetime")
+    budget = (f"{steps:,} env steps" if len(stop) == 1 and isinstance(steps, int)
+              else json.dumps(stop, sort_keys=True))
+    return (f"warning: the budget ({budget}) and settings of {label} were tuned for "
+            f"N={file_n} and stay as they are for --config's N={shown} (--stop-timesteps "
+            "sets another budget).")
+
+
 def train_file_experiments(args: argparse.Namespace) -> Dict[str, Dict[str, Any]]:
     """The experiments `rllib train file` runs: the file's, with --stop and --config
     applied (--config merged key by key into nested dicts such as env_config), each
@@ -322,7 +351,11 @@ def train_file_experiments(args: argparse.Namespace) -> Dict[str, Dict[str, Any]
             raise CLIError(f"--stop-timesteps must be a positive number of env steps, got {timesteps}.")
         stop_override = {**stop_override, "num_env_steps_sampled_lifetime": timesteps}
     config_override = parse_json_object(args.config, "--config", '{"seed": 1}')
-    for exp in experiments.values():
+    for exp_name, exp in experiments.items():
+        label = args.file if len(experiments) == 1 else f"{exp_name} in {args.file}"
+        warning = agent_count_warning(label, exp, config_override, bool(stop_override))
+        if warning:
+            print(warning, file=sys.stderr, flush=True)
         if stop_override:
             exp["stop"] = stop_override
         if config_override:
