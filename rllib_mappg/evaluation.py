@@ -144,6 +144,8 @@ def evaluate_checkpoint(
             (the ``video`` extra).
         video_fps: frames per second of the video (default: the env's
             ``render_fps``, at most 50, GIF's limit).
+        video_max_frames: the most frames the video keeps, the reset's included; the
+            episode runs on to its end either way, scored as without a video.
 
     Returns:
         A JSON-serialisable dict: ``checkpoint``, ``algorithm``, ``env``,

@@ -598,6 +598,52 @@ def test_video_of_a_trained_mpe_checkpoint_shows_the_episode(checkpoint, tmp_pat
     assert "already exists and was left unchanged" in capsys.readouterr().err
 
 
+def test_video_max_frames_reaches_the_evaluator_and_says_where_the_video_stops(
+        tmp_path, capsys, monkeypatch):
+    """No checkpoint and no rendering: the flag's value is what evaluate_checkpoint gets,
+    and a video cut short of its episode says so."""
+    import inspect
+
+    import rllib_mappg.checkpoints
+    import rllib_mappg.evaluation
+    from rllib_mappg.cli import main
+    from rllib_mappg.cli.evaluate import DEFAULT_VIDEO_MAX_FRAMES
+
+    assert (inspect.signature(evaluate_checkpoint).parameters["video_max_frames"].default
+            == DEFAULT_VIDEO_MAX_FRAMES == 500)
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    monkeypatch.setattr(rllib_mappg.checkpoints, "read_checkpoint",
+                        lambda path, trust: (ckpt, None, None))
+    calls = []
+
+    def fake_evaluate(path, *, video, video_max_frames, **kwargs):
+        calls.append(video_max_frames)
+        stats = {"mean": 1.0, "std": 0.0, "min": 1.0, "max": 1.0}
+        return {"checkpoint": str(path), "algorithm": "MAPPG", "env": "mamujoco",
+                "env_config": {}, "episodes": 1, "explore": False, "seed": 0,
+                "team_return": stats, "episode_length": {**stats, "mean": 1000.0},
+                "returns": [1.0], "lengths": [1000], "video": str(video),
+                "video_frames": min(1001, video_max_frames)}
+
+    monkeypatch.setattr(rllib_mappg.evaluation, "evaluate_checkpoint", fake_evaluate)
+    video = tmp_path / "walker.gif"
+    assert main(["evaluate", str(ckpt), "--video", str(video)]) == 0
+    assert calls == [500]
+    assert (f"Wrote {video} (500 frames; the episode ran 1000 steps, the video stops at "
+            "--video-max-frames 500)") in capsys.readouterr().out
+    assert main(["evaluate", str(ckpt), "--video", str(video), "--video-max-frames", "1001"]) == 0
+    assert calls == [500, 1001]
+    assert f"Wrote {video} (1001 frames)\n" in capsys.readouterr().out
+    assert main(["evaluate", str(ckpt), "--video", str(video), "--video-max-frames", "0"]) == 2
+    assert "--video-max-frames must be >= 1, got 0." in capsys.readouterr().err
+    assert calls == [500, 1001]
+    parser = argparse.ArgumentParser(prog="rllib evaluate")
+    add_evaluate_arguments(parser)
+    text = " ".join(parser.format_help().split())
+    assert "--video-max-frames N" in text and "the episode runs on to its end" in text
+
+
 @pytest.mark.parametrize("name, match", [
     ("out.avi", "give a .gif or .mp4 file name"),
     ("missing/out.gif", "does not exist"),

@@ -15,6 +15,9 @@ from rllib_mappg.config_ranges import SEED_LIMIT, first_non_finite
 #: The most episodes one ``rllib evaluate`` runs: a few zeros too many would otherwise
 #: run for days in one process (100000 1000-step MaMuJoCo episodes already take hours).
 MAX_EPISODES = 100_000
+#: Frames are held in memory until the video is written, so the default stays short
+#: (an MPE episode whole, half of a 1000-step MaMuJoCo one).
+DEFAULT_VIDEO_MAX_FRAMES = 500
 
 
 def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +48,12 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
                         "without a display)")
     parser.add_argument("--video-fps", type=float, metavar="FPS",
                         help="Video frame rate (default: the env's, at most 50)")
+    parser.add_argument("--video-max-frames", type=int, default=DEFAULT_VIDEO_MAX_FRAMES,
+                        metavar="N",
+                        help="Most frames the video keeps, the reset's included (default "
+                        f"{DEFAULT_VIDEO_MAX_FRAMES}). At the limit the video ends and "
+                        "the episode runs on to its end, scored as without a video; an "
+                        "episode of L steps needs L + 1 (a 1000-step Walker2d episode: 1001)")
     parser.add_argument("--trust-unverified", action="store_true",
                         help="Also load a checkpoint without rllib_mappg_manifest.json "
                         "(RLlib's own or an older version's) or one whose files no longer "
@@ -138,12 +147,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     video = _check_output_file("--video", getattr(args, "video", None), ckpt, force, "episode.gif")
     if getattr(args, "video_fps", None) is not None and args.video_fps <= 0:
         raise CLIError(f"--video-fps must be > 0, got {args.video_fps}.")
+    max_frames = getattr(args, "video_max_frames", DEFAULT_VIDEO_MAX_FRAMES)
+    if max_frames < 1:
+        raise CLIError(f"--video-max-frames must be >= 1, got {max_frames}.")
 
     try:
         result = evaluate_checkpoint(
             ckpt, episodes=args.episodes, explore=args.explore,
             env_config=env_config or None, seed=args.seed, trust_unverified=trust,
             video=video, video_fps=getattr(args, "video_fps", None),
+            video_max_frames=max_frames,
         )
     except (FileNotFoundError, ValueError) as e:
         hint = ""
@@ -155,7 +168,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     for line in summary_lines(result):
         print(line, flush=True)
     if video is not None:
-        print(f"Wrote {video} ({result['video_frames']} frames)", flush=True)
+        frames, steps = result["video_frames"], result["lengths"][0]
+        cut = (f"; the episode ran {steps} steps, the video stops at --video-max-frames "
+               f"{max_frames}" if frames < steps + 1 else "")
+        print(f"Wrote {video} ({frames} frames{cut})", flush=True)
     if output is not None:
         tmp = output.with_name(f".{output.name}.tmp{os.getpid()}")
         try:
