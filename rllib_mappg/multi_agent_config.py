@@ -10,7 +10,7 @@ from __future__ import annotations
 import difflib
 import os
 import tracemalloc
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import gymnasium as gym
 
@@ -18,6 +18,7 @@ from rllib_mappg.config_ranges import check_seed, first_non_finite
 from rllib_mappg.envs import ENV_CREATORS, check_action_space, register_envs
 from rllib_mappg.memory_estimate import (
     GIB,
+    NetworkPart,
     available_bytes,
     check_trial_fits_memory,
     estimate_trial_bytes,
@@ -255,6 +256,40 @@ class MultiAgentEnvConfigMixin:
         iterations), for the memory estimate. Algorithms that buffer override."""
         return int(self.train_batch_size_per_learner), 0
 
+    def _network_sizes(self, obs_spaces: Dict[str, gym.Space], act_spaces: Dict[str, gym.Space]
+                       ) -> Tuple[List[NetworkPart], int, str]:
+        """(the parts of every module, floats one minibatch puts through them on one
+        learner, how a refusal names that minibatch), for the memory estimate.
+        Algorithms override; the default counts no network."""
+        return [], 0, ""
+
+    def _actor_groups(self, agents: List[str]) -> Dict[str, List[str]]:
+        """Actor module id -> the agents it acts for, as the trial will map them."""
+        mapping = self.policy_mapping_fn
+        if not self.is_multi_agent:
+            # Before the policies are set from the env: share_policy decides.
+            mapping = map_to_shared_policy if self.share_policy else map_agent_to_own_module
+        groups: Dict[str, List[str]] = {}
+        try:
+            for aid in agents:
+                groups.setdefault(str(mapping(aid, None)), []).append(aid)
+        except Exception:
+            # A mapping that needs the episode cannot be asked here: count the
+            # most modules it could give, one per agent.
+            return {str(a): [a] for a in agents}
+        return groups
+
+    def _acting_module_runners(self) -> int:
+        """Env runners that hold a copy of the acting modules: the training group's
+        remote ones and its local one in the driver, and the evaluation group's
+        where RLlib builds one (evaluation_interval or evaluation runners set)."""
+        local = 1 if self.create_local_env_runner else 0
+        runners = int(self.num_env_runners or 0) + local
+        eval_runners = int(self.evaluation_num_env_runners or 0)
+        if eval_runners > 0 or self.evaluation_interval:
+            runners += eval_runners + local
+        return max(1, runners)
+
     def _check_env_spaces(self) -> Tuple[list, Dict[str, gym.Space], Dict[str, gym.Space]]:
         """Build the env once; its agents and spaces, checked for what the actors need
         and for whether the trial can fit this machine's memory."""
@@ -292,10 +327,11 @@ class MultiAgentEnvConfigMixin:
                     "unset (one Discrete over every move and word); for another env, give "
                     "the agent one Discrete over all combinations."
                 )
-        self._check_resources(obs_spaces, env_bytes)
+        self._check_resources(obs_spaces, env_bytes, act_spaces)
         return agents, obs_spaces, act_spaces
 
-    def _check_resources(self, obs_spaces: Dict[str, gym.Space], env_bytes: int) -> None:
+    def _check_resources(self, obs_spaces: Dict[str, gym.Space], env_bytes: int,
+                         act_spaces: Optional[Dict[str, gym.Space]] = None) -> None:
         """Refuses sizes that cannot work: more sub-envs than one iteration's env
         steps, or a trial whose memory estimate exceeds what this machine has."""
         name = type(self).__name__
@@ -313,15 +349,20 @@ class MultiAgentEnvConfigMixin:
             )
         batch_steps, buffered = self._memory_sizes(obs_spaces)
         per_agent = [space_bytes(s) for s in obs_spaces.values()]
+        networks, minibatch_floats, minibatch_what = (
+            self._network_sizes(obs_spaces, act_spaces) if act_spaces else ([], 0, ""))
         estimate = estimate_trial_bytes(
             agent_obs_bytes=per_agent, batch_env_steps=batch_steps,
             learner_buffer_bytes=buffered, num_learners=self.num_learners,
             num_env_runners=self.num_env_runners,
-            num_envs_per_env_runner=self.num_envs_per_env_runner, env_bytes=env_bytes)
+            num_envs_per_env_runner=self.num_envs_per_env_runner, env_bytes=env_bytes,
+            networks=networks, module_runners=self._acting_module_runners(),
+            minibatch_floats=minibatch_floats, minibatch_what=minibatch_what)
         what = (f"{len(per_agent)} agents x {max(per_agent, default=0):,} bytes per "
                 f"observation, {batch_steps:,} env steps per batch, "
                 f"{buffered / GIB:.1f} GiB buffered, "
-                f"{sub_envs:,} sub-envs of {env_bytes / 1024:,.0f} KiB")
+                f"{sub_envs:,} sub-envs of {env_bytes / 1024:,.0f} KiB, "
+                f"{sum(part.params for part in networks):,} network parameters")
         check_trial_fits_memory(estimate, available_bytes(), what=what, name=name)
 
     def _set_policies_from_env(self) -> None:

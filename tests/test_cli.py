@@ -432,6 +432,30 @@ def test_bad_values_in_the_yaml_file_exit_2_before_anything_is_written(tmp_path,
     assert not storage.exists()
 
 
+def test_hundred_thousand_wide_hidden_layers_exit_2_before_ray_starts(tmp_path, capsys, monkeypatch):
+    import ray
+
+    import rllib_mappg.multi_agent_config as mac
+
+    def no_ray(*args, **kwargs):
+        raise AssertionError("ray.init called: the memory check should have refused the trial")
+
+    monkeypatch.setattr(ray, "init", no_ray)
+    # Pinned, so that a machine with more than the trial's ~260 GiB still refuses it.
+    monkeypatch.setattr(mac, "available_bytes", lambda: 64 * 2**30)
+    storage = tmp_path / "runs"
+    wide = TINY.replace("hidden: [16, 16]", "hidden: [100000, 100000]")
+    code, err = run_main(capsys, "train", "file", write(tmp_path, wide), "--storage-path", str(storage))
+    lines = [line for line in err.splitlines() if line.startswith("rllib: error:")]
+    assert code == 2 and len(lines) == 1, err
+    # 16 x 100000 + 100000 x 100000 weights, 2 x 100000 biases: 37.3 GiB of float32,
+    # x6 on the learner (two Adams' moments, gradients) and once on the local env runner.
+    assert ("the largest part is the actor's hidden layers [100000, 100000]: about 260.8 GiB "
+            "(10,001,800,000 parameters, 37.3 GiB of float32 weights; x6 on the learner") in lines[0]
+    assert lines[0].endswith("; x1 on the env runner). Lower model_config hidden.")
+    assert "Traceback" not in err and not storage.exists()
+
+
 def test_a_duplicate_experiment_name_exits_2_naming_both_lines(tmp_path, capsys):
     storage = tmp_path / "runs"
     two = TINY + TINY.replace("training_iteration: 2", "training_iteration: 3")

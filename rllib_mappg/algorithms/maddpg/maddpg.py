@@ -34,7 +34,14 @@ from rllib_mappg.algorithm_common import (
     sample_env_steps,
 )
 from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
-from rllib_mappg.memory_estimate import space_bytes
+from rllib_mappg.memory_estimate import (
+    LEARNER_PARAM_COPIES,
+    NetworkPart,
+    action_head_sizes,
+    flat_size,
+    mlp_params,
+    space_bytes,
+)
 from rllib_mappg.multi_agent_config import MultiAgentEnvConfigMixin
 from rllib_mappg.names import CRITIC_MODULE_ID, MADDPG_RESULTS, REPLAY_BUFFER_STATE  # noqa: F401 (re-exported)
 from rllib_mappg.rllib_internals import learner as rllib_learner
@@ -176,6 +183,34 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         if spaces:
             row += space_bytes(spaces[0]["state"])
         return int(self.env_steps_per_iteration), 2 * int(self.replay_buffer_capacity) * row
+
+    def _network_sizes(self, obs_spaces, act_spaces):
+        cfg = maddpg_model_config(self._model_config if isinstance(self._model_config, dict) else {})
+        actor_hidden, critic_hidden = list(cfg["actor_hidden"]), list(cfg["critic_hidden"])
+        groups = self._actor_groups(list(obs_spaces))
+        batch = int(self.train_batch_size_per_learner)
+        actor_params = floats = 0
+        for aids in groups.values():
+            obs_dim = flat_size(obs_spaces[aids[0]]["obs"])
+            out = action_head_sizes(act_spaces[aids[0]])[0]
+            actor_params += mlp_params(obs_dim, actor_hidden, out)
+            floats += batch * len(aids) * (obs_dim + sum(actor_hidden) + out)
+        agents = list(obs_spaces)
+        # Q_i(s, a_1..a_n, one-hot i): one critic row per agent and transition.
+        critic_in = (flat_size(obs_spaces[agents[0]]["state"])
+                     + sum(action_dim(s) for s in act_spaces.values()) + len(agents))
+        floats += batch * len(agents) * (critic_in + sum(critic_hidden) + 1)
+        copies = LEARNER_PARAM_COPIES + 1
+        copies_what = "weights, target network, gradients, Adam's two moments"
+        owner = "the actor's" if len(groups) == 1 else f"the {len(groups)} actors'"
+        parts = [
+            NetworkPart(f"{owner} layers (actor_hidden {actor_hidden})", actor_params, copies,
+                        copies_what, True, "model_config actor_hidden"),
+            NetworkPart(f"the critic's layers (critic_hidden {critic_hidden})",
+                        mlp_params(critic_in, critic_hidden, 1), copies, copies_what, False,
+                        "model_config critic_hidden"),
+        ]
+        return parts, floats, f"{batch * len(agents):,} rows of {batch:,} joint transitions"
 
     def _check_model_config(self, model_config: Dict[str, Any]) -> None:
         maddpg_model_config(model_config)

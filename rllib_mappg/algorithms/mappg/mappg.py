@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any, Dict, List, Optional, Type, Union
+from typing import Any, Dict, List, Optional, Tuple, Type, Union
 
 import ray
 from ray.rllib.algorithms.algorithm import Algorithm
@@ -33,7 +33,16 @@ from rllib_mappg.algorithm_common import (
     sample_env_steps,
 )
 from rllib_mappg.config_ranges import COMMON_RANGES, Range, check_ranges
-from rllib_mappg.memory_estimate import space_bytes
+from rllib_mappg.memory_estimate import (
+    LEARNER_PARAM_COPIES,
+    NetworkPart,
+    flat_size,
+    mappg_actor_params,
+    mappg_actor_row_floats,
+    mappg_critic_params,
+    mappg_critic_row_floats,
+    space_bytes,
+)
 from rllib_mappg.multi_agent_config import (  # noqa: F401 (re-exported)
     MultiAgentEnvConfigMixin,
     make_env_instance,
@@ -49,7 +58,13 @@ from rllib_mappg.names import (  # noqa: F401
     SHARED_POLICY_ID,
 )
 from rllib_mappg.schedules import MD_ANNEAL_MODES, md_step_size
-from rllib_mappg.algorithms.mappg.torch.model_config import ACTOR_DEFAULTS, CRITIC_DEFAULTS, check_model_config
+from rllib_mappg.algorithms.mappg.torch.model_config import (
+    ACTOR_DEFAULTS,
+    CRITIC_DEFAULTS,
+    actor_model_config,
+    check_model_config,
+    critic_model_config,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -321,6 +336,69 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         batch = int(self.train_batch_size_per_learner)
         step = sum(space_bytes(space) for space in obs_spaces.values())
         return batch, (int(self.aux_interval) * batch * step if self.use_aux_phase else 0)
+
+    def _minibatch_rows(self, module_rows: int) -> Tuple[int, int]:
+        """(rows of one policy-phase minibatch, of one aux-phase minibatch; 0 without
+        the aux phase) of an actor module whose train batch has ``module_rows`` rows."""
+        policy = min(int(self.minibatch_size or module_rows), module_rows)
+        if not self.use_aux_phase:
+            return policy, 0
+        # The aux phase draws from the aux_interval batches it buffered.
+        aux = int(self.aux_phase_minibatch_size or module_rows)
+        return policy, min(aux, int(self.aux_interval) * module_rows)
+
+    def _network_sizes(self, obs_spaces, act_spaces):
+        model_config = self._model_config if isinstance(self._model_config, dict) else {}
+        actor, critic = actor_model_config(model_config), critic_model_config(model_config)
+        groups = self._actor_groups(list(obs_spaces))
+        sums = {"input": 0, "hidden": 0, "gru": 0, "heads": 0}
+        batch = int(self.train_batch_size_per_learner)
+        policy_floats = aux_floats = policy_rows = aux_rows = 0
+        state_dim = 0
+        for aids in groups.values():
+            space, act = obs_spaces[aids[0]], act_spaces[aids[0]]
+            obs_dim, state_dim = flat_size(space["obs"]), flat_size(space["state"])
+            for key, params in mappg_actor_params(obs_dim, state_dim, act, actor).items():
+                sums[key] += params
+            rows_p, rows_a = self._minibatch_rows(len(aids) * batch)
+            policy_rows, aux_rows = policy_rows + rows_p, aux_rows + rows_a
+            # The policy phase scores every actor row with the critic; the aux phase
+            # runs the actors' observation and state branches.
+            policy_floats += rows_p * (
+                mappg_actor_row_floats(obs_dim, state_dim, act, actor, state_branch=False)
+                + mappg_critic_row_floats(state_dim, critic))
+            aux_floats += rows_a * mappg_actor_row_floats(obs_dim, state_dim, act, actor,
+                                                          state_branch=True)
+        critic_params = mappg_critic_params(state_dim, critic)
+        second_adam = self.use_aux_phase and self.aux_optimizer == "separate"
+        actor_copies = LEARNER_PARAM_COPIES + (2 if second_adam else 0)
+        actor_copies_what = ("weights, gradients, Adam's two moments"
+                             + (" and the aux phase's Adam's two" if second_adam else ""))
+        critic_copies_what = "weights, gradients, Adam's two moments"
+        owner = "the actor's" if len(groups) == 1 else f"the {len(groups)} actors'"
+        gru, critic_gru = int(actor["gru_hidden"]), int(critic["critic_gru_hidden"])
+        parts = [
+            NetworkPart(f"{owner} input layers (input_size {actor['input_size']})",
+                        sums["input"], actor_copies, actor_copies_what, True,
+                        "model_config input_size"),
+            NetworkPart(f"{owner} hidden layers {list(actor['hidden'])}", sums["hidden"],
+                        actor_copies, actor_copies_what, True, "model_config hidden"),
+            NetworkPart(f"{owner} GRU (gru_hidden {gru})", sums["gru"], actor_copies,
+                        actor_copies_what, True, "model_config gru_hidden"),
+            NetworkPart(f"{owner} policy and value heads", sums["heads"], actor_copies,
+                        actor_copies_what, True,
+                        "model_config gru_hidden" if gru else "model_config hidden"),
+            NetworkPart(f"the critic's layers (critic_hidden {list(critic['critic_hidden'])})",
+                        critic_params["layers"], LEARNER_PARAM_COPIES, critic_copies_what,
+                        False, "model_config critic_hidden"),
+            NetworkPart(f"the critic's GRU (critic_gru_hidden {critic_gru})",
+                        critic_params["gru"], LEARNER_PARAM_COPIES, critic_copies_what,
+                        False, "model_config critic_gru_hidden"),
+        ]
+        parts = [part for part in parts if part.params]
+        if aux_floats > policy_floats:
+            return parts, aux_floats, f"{aux_rows:,} rows of the aux phase"
+        return parts, policy_floats, f"{policy_rows:,} rows of the policy phase"
 
     def _check_model_config(self, model_config: Dict[str, Any]) -> None:
         check_model_config(model_config)
