@@ -115,14 +115,21 @@ class MultiAgentEnvConfigMixin:
         check_seed(self, type(self).__name__)
         self._check_finite_nested_options()
         self._check_sampling_options()
-        self._check_model_config(self._model_config if isinstance(self._model_config, dict) else {})
+        self._check_model_config(self.user_model_config())
         self._set_policies_and_check_env()
         super().validate()
+
+    def user_model_config(self) -> Dict[str, Any]:
+        """The ``model_config`` the user set with ``rl_module(model_config=...)`` (or a
+        YAML file), without RLlib's defaults; {} where none was set."""
+        # RLlib keeps it only as the private _model_config of AlgorithmConfig; this
+        # mixin's own __init__ sets it, so reading it here is reading our own state.
+        return self._model_config if isinstance(self._model_config, dict) else {}
 
     def _check_finite_nested_options(self) -> None:
         # The range checks see only top-level options; an inf inside model_config or
         # env_config otherwise surfaces as an OverflowError from int(inf).
-        model_config = self._model_config if isinstance(self._model_config, dict) else {}
+        model_config = self.user_model_config()
         for key, value in (("model_config", model_config), ("env_config", self.env_config)):
             found = first_non_finite(value, key)
             if found is not None:
@@ -203,7 +210,7 @@ class MultiAgentEnvConfigMixin:
         if model_config is not None:
             if not isinstance(model_config, dict):
                 raise ValueError(f"model_config must be a mapping, got {model_config!r}.")
-            current = self._model_config if isinstance(self._model_config, dict) else {}
+            current = self.user_model_config()
             self.rl_module(model_config={**current, **model_config})
         return self
 

@@ -134,3 +134,55 @@ def test_each_internals_module_names_the_checked_release(module):
 
     text = (INTERNALS / f"{module}.py").read_text()
     assert f"checked against RLlib {internals.CHECKED_AGAINST}" in " ".join(text.split())
+
+
+def _rllib_private_keys() -> Set[str]:
+    """Private string keys of RLlib's connector pipelines and learner (the
+    ``shared_data`` flags its pieces set for each other, e.g.
+    ``"_added_loss_mask_for_valid_episode_ts"``; an f-string's leading text such as
+    ``"_zero_padded_for_mid="`` counts as a key prefix)."""
+    import re
+
+    import ray.rllib
+
+    root = Path(ray.rllib.__file__).parent
+    key = re.compile(r"_[a-z][a-z0-9_]*=?$")
+    keys: Set[str] = set()
+    for path in [*(root / "connectors").rglob("*.py"), root / "core" / "learner" / "learner.py"]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.JoinedStr) and node.values and isinstance(node.values[0], ast.Constant):
+                node = node.values[0]
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and key.match(node.value):
+                keys.add(node.value)
+    return keys
+
+
+def private_rllib_keys_used(paths=None) -> List[str]:
+    """``file:line 'key'`` for every string (or f-string start) in ``paths`` (default:
+    the package outside rllib_internals) that is one of RLlib's private keys."""
+    keys = _rllib_private_keys()
+    found: List[str] = []
+    for path in paths or _package_files():
+        rel = path.name if PACKAGE not in path.parents else path.relative_to(PACKAGE.parent)
+        # An f-string's text parts are Constant nodes too: each one is seen once.
+        hits = sorted({(node.lineno, node.value) for node in ast.walk(ast.parse(path.read_text()))
+                       if isinstance(node, ast.Constant) and isinstance(node.value, str)
+                       and node.value in keys})
+        found += [f"{rel}:{line} {value!r}" for line, value in hits]
+    return found
+
+
+def test_private_rllib_keys_only_in_rllib_internals():
+    uses = private_rllib_keys_used()
+    assert not uses, (
+        "Private RLlib shared-data keys used outside rllib_mappg/rllib_internals/ (add a "
+        "named function there, with why it is needed, and call it):\n  " + "\n  ".join(uses))
+
+
+def test_the_key_check_finds_a_private_key(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text('def f(shared_data, mid):\n'
+                     '    shared_data["_added_loss_mask_for_valid_episode_ts"] = True\n'
+                     '    return shared_data.get(f"_zero_padded_for_mid={mid}"), "_our_own_key"\n')
+    assert private_rllib_keys_used([probe]) == [
+        "probe.py:2 '_added_loss_mask_for_valid_episode_ts'", "probe.py:3 '_zero_padded_for_mid='"]

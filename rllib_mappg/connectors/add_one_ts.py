@@ -14,6 +14,8 @@ from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.postprocessing.episodes import add_one_ts_to_episodes_and_truncate
 
+from rllib_mappg.rllib_internals import connectors as rllib_connectors
+
 __all__ = ["ArrayAddOneTs", "elongate_by_one_ts"]
 
 
@@ -95,5 +97,5 @@ class ArrayAddOneTs(AddOneTsToEpisodesAndTruncate):
                 if n:
                     flags[n - 1] = at_end
                 self.add_n_batch_items(batch, column, flags, n + 1, sa_episode)
-        shared_data["_added_loss_mask_for_valid_episode_ts"] = True
+        rllib_connectors.mark_loss_mask_added(shared_data)
         return batch

@@ -19,6 +19,7 @@ from ray.rllib.utils.typing import EpisodeType
 from rllib_mappg.connectors.agent_order import ordered_single_agent_episodes
 from rllib_mappg.connectors.zero_pad import pad_episodes, unpad_episodes
 from rllib_mappg.names import CRITIC_MODULE_ID, CRITIC_ROWS, CRITIC_STATE_IN
+from rllib_mappg.rllib_internals import connectors as rllib_connectors
 from rllib_mappg.torch import distributed
 
 
@@ -220,8 +221,8 @@ class CentralisedCriticGAE(ConnectorV2):
             with torch.no_grad():
                 if critic.is_recurrent:
                     vf_norm, critic_h = self._recurrent_values(
-                        critic, state, module_episodes, episode_lens, ids_suffixed=bool(
-                            (shared_data or {}).get("_added_loss_mask_for_valid_episode_ts")))
+                        critic, state, module_episodes, episode_lens,
+                        ids_suffixed=rllib_connectors.loss_mask_added(shared_data))
                     module_batch[CRITIC_STATE_IN] = critic_h
                 else:
                     vf_norm = critic.values_from_state(state)

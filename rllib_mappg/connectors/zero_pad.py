@@ -176,9 +176,9 @@ class ArrayZeroPad(AddTimeDimToBatchAndZeroPad):
                 if t is None:
                     continue
                 column_data[key] = _pad_items(items, t)
-                shared_data[f"_zero_padded_for_mid={mid if mid is not None else DEFAULT_MODULE_ID}"] = True
+                rllib_connectors.mark_zero_padded(shared_data, mid if mid is not None else DEFAULT_MODULE_ID)
 
-        add_mask = not shared_data.get("_added_loss_mask_for_valid_episode_ts")
+        add_mask = not rllib_connectors.loss_mask_added(shared_data)
         # Most agent episodes share a few lengths (25-step MPE episodes, cut chunks):
         # their masks and sequence lengths are made once per length. The batch holds
         # views of the same rows; BatchIndividualItems copies them when it stacks.

@@ -185,7 +185,7 @@ class MADDPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         return int(self.env_steps_per_iteration), 2 * int(self.replay_buffer_capacity) * row
 
     def _network_sizes(self, obs_spaces, act_spaces):
-        cfg = maddpg_model_config(self._model_config if isinstance(self._model_config, dict) else {})
+        cfg = maddpg_model_config(self.user_model_config())
         actor_hidden, critic_hidden = list(cfg["actor_hidden"]), list(cfg["critic_hidden"])
         groups = self._actor_groups(list(obs_spaces))
         batch = int(self.train_batch_size_per_learner)

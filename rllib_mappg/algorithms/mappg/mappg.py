@@ -348,7 +348,7 @@ class MAPPGConfig(MultiAgentEnvConfigMixin, AlgorithmConfig):
         return policy, min(aux, int(self.aux_interval) * module_rows)
 
     def _network_sizes(self, obs_spaces, act_spaces):
-        model_config = self._model_config if isinstance(self._model_config, dict) else {}
+        model_config = self.user_model_config()
         actor, critic = actor_model_config(model_config), critic_model_config(model_config)
         groups = self._actor_groups(list(obs_spaces))
         sums = {"input": 0, "hidden": 0, "gru": 0, "heads": 0}
