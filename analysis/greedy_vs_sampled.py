@@ -3,6 +3,7 @@
 Usage (repository root):
     python analysis/greedy_vs_sampled.py TRIAL_DIR ... --at 1000000 2000000 [--episodes 10]
         [--seed 0] [--json FILE] [--markdown FILE]
+    python analysis/greedy_vs_sampled.py --merge SCORES.json ... --markdown FILE
 
 For each Tune trial folder (``progress.csv`` and ``checkpoint_*`` with their
 ``rllib_mappg_manifest.json``) and each ``--at`` budget, takes the checkpoint nearest to
@@ -21,6 +22,7 @@ import argparse
 import csv
 import gzip
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any, Dict, List, Optional
@@ -65,8 +67,10 @@ def training_return(trial: Path, iteration: int, window: int = 10) -> float:
 def main(argv: Optional[List[str]] = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("trials", nargs="+", help="Tune trial folders")
-    p.add_argument("--at", type=int, nargs="+", required=True, help="Env-step budgets to score")
+    p.add_argument("trials", nargs="*", help="Tune trial folders")
+    p.add_argument("--at", type=int, nargs="+", help="Env-step budgets to score")
+    p.add_argument("--merge", nargs="+", metavar="JSON",
+                   help="Instead of evaluating, table the rows of earlier --json outputs")
     p.add_argument("--episodes", type=int, default=10, help="Episodes per score (default 10)")
     p.add_argument("--seed", type=int, default=0, help="Episode i resets the env with seed + i")
     p.add_argument("--json", help="Write every figure (per-episode returns too) here")
@@ -74,6 +78,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error("--episodes must be >= 1")
+    if args.merge:
+        if args.trials:
+            p.error("give trial folders or --merge, not both")
+        rows = [r for path in args.merge for r in json.loads(Path(path).read_text())["rows"]]
+        write_outputs(args, sorted(rows, key=lambda r: (r["trial"], r["env_steps"])))
+        return 0
+    if not args.trials or not args.at:
+        p.error("give trial folders and --at (or --merge)")
     trials = [Path(t) for t in args.trials]
     for t in trials:
         if not ((t / "progress.csv").is_file() or (t / "progress.csv.gz").is_file()):
@@ -94,7 +106,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                       for mode in ("greedy", "sampled")}
             label = trial.name if (trial / "progress.csv.gz").is_file() else trial.parent.name
             rows.append({"trial": label, "budget": budget, "env_steps": steps,
-                         "checkpoint": str(ck), "training": training_return(trial, it),
+                         "checkpoint": os.path.relpath(ck), "training": training_return(trial, it),
                          **{m: {"mean": s["team_return"]["mean"], "returns": s["returns"],
                                 "lengths": s["lengths"]} for m, s in scores.items()}})
             r = rows[-1]
@@ -102,6 +114,11 @@ def main(argv: Optional[List[str]] = None) -> int:
                   f"{r['greedy']['mean']:8.1f} (lengths {min(r['greedy']['lengths'])}-"
                   f"{max(r['greedy']['lengths'])}) | sampled {r['sampled']['mean']:8.1f} (lengths "
                   f"{min(r['sampled']['lengths'])}-{max(r['sampled']['lengths'])})", flush=True)
+    write_outputs(args, rows)
+    return 0
+
+
+def write_outputs(args: argparse.Namespace, rows: List[Dict[str, Any]]) -> None:
     if args.json:
         Path(args.json).write_text(json.dumps({"episodes": args.episodes, "seed": args.seed,
                                                "rows": rows}, indent=1))
@@ -114,8 +131,6 @@ def main(argv: Optional[List[str]] = None) -> int:
                 f"{min(r['greedy']['lengths'])}-{max(r['greedy']['lengths'])} | {r['sampled']['mean']:,.1f} | "
                 f"{min(r['sampled']['lengths'])}-{max(r['sampled']['lengths'])} |")
         Path(args.markdown).write_text("\n".join(lines) + "\n")
-    return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
