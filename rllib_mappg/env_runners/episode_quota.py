@@ -18,7 +18,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-from rllib_mappg.envs.vector_mpe_env import IDLE
+from rllib_mappg.envs.vector_mpe_env import IDLE, step_sub_envs
 
 __all__ = ["EpisodeQuotaVectorEnv"]
 
@@ -65,10 +65,7 @@ class EpisodeQuotaVectorEnv:
                 else:
                     self._frozen[i] = True
             requests.append(IDLE if self._frozen[i] else None if self._ended[i] else action)
-        step_envs = getattr(self.vector_env, "step_envs", None)
-        results = (step_envs(requests) if step_envs is not None else
-                   [None if r is IDLE else env.reset() if r is None else env.step(r)
-                    for env, r in zip(self.vector_env.envs, requests)])
+        results = step_sub_envs(self.vector_env, requests)
         out = [], [], [], [], []
         for i, (request, result) in enumerate(zip(requests, results)):
             if request is IDLE:

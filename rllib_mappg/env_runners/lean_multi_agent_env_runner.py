@@ -54,7 +54,7 @@ from ray.rllib.utils.torch_utils import convert_to_torch_tensor
 
 from rllib_mappg.connectors.agent_order import agent_order
 from rllib_mappg.env_runners.seeded_multi_agent_env_runner import SeededMultiAgentEnvRunner
-from rllib_mappg.envs.vector_mpe_env import IDLE
+from rllib_mappg.envs.vector_mpe_env import IDLE, step_sub_envs
 from rllib_mappg.rllib_internals import env_runner as rllib_env_runner
 
 torch, _ = try_import_torch()
@@ -351,10 +351,7 @@ class LeanMultiAgentEnvRunner(SeededMultiAgentEnvRunner):
         result is None) each sub-env; None if one failed and the envs were recreated."""
         t0 = time.perf_counter()
         try:
-            step_envs = getattr(self.env, "step_envs", None)
-            results = (step_envs(requests) if step_envs is not None else
-                       [None if r is IDLE else env.reset() if r is None else env.step(r)
-                        for env, r in zip(self.env.envs, requests)])
+            results = step_sub_envs(self.env, requests)
         except Exception as e:
             self.metrics.log_value(NUM_ENV_STEP_FAILURES_LIFETIME, 1, reduce="lifetime_sum")
             restart = self.config.restart_failed_sub_environments

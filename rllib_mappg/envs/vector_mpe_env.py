@@ -19,12 +19,23 @@ from ray.rllib.env.vector.sync_vector_multi_agent_env import SyncVectorMultiAgen
 from rllib_mappg.envs.mpe import MPEEnv, make_vector_mpe_world, parse_mpe_config
 from rllib_mappg.rllib_internals import envs as rllib_envs
 
-__all__ = ["IDLE", "VectorMPEEnv", "make_vector_env"]
+__all__ = ["IDLE", "VectorMPEEnv", "make_vector_env", "step_sub_envs"]
 
 #: A ``step_envs`` request that leaves its sub-env alone (neither reset nor stepped;
 #: its result is None): the lean runner's sub-envs idle once a
 #: ``sample(num_episodes=n)`` call has started its n episodes.
 IDLE = "idle"
+
+
+def step_sub_envs(vector_env: Any, requests: Sequence[Any]) -> List[Optional[tuple]]:
+    """Resets (request None), steps (an action dict) or leaves alone (``IDLE``: result
+    None) each sub-env of ``vector_env``: one ``step_envs`` call where it has one (the
+    numpy MPE's batched physics), else each sub-env's own ``reset()``/``step()``."""
+    step_envs = getattr(vector_env, "step_envs", None)
+    if step_envs is not None:
+        return step_envs(requests)
+    return [None if r is IDLE else env.reset() if r is None else env.step(r)
+            for env, r in zip(vector_env.envs, requests)]
 
 
 class VectorMPEEnv(SyncVectorMultiAgentEnv):
