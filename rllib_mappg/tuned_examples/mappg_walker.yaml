@@ -18,8 +18,10 @@
 # Spread-3 only; m = 2 aux epochs, measured on both), t_k annealed over the 10M budget.
 # Measured with this file and mappo_walker.yaml at 10M (results/table2, 2-core
 # machine, greedy last 10 evaluations, 3 seeds each): MAPPG 4,349.3 +- 1,565.0, MAPPO
-# 1,451.9 +- 488.6; HARL's published MAPPO (Walker2d-v2, read off its
-# figure) about 5,000.
+# 1,451.9 +- 488.6, from an evaluator that kept the short episodes (low where walkers
+# fall); HARL's published MAPPO (Walker2d-v2, read off its figure) about 5,000.
+# `rllib evaluate` on this file's checkpoints at 1M (results/greedy_walker, 10 episodes,
+# seeds 0 and 1): greedy 1,044.8 / 649.4, sampled (--explore) 1,100.8 / 773.9.
 mappg-walker2d-2x3:
   run: MAPPG
   env: mamujoco
