@@ -149,11 +149,10 @@ def _rllib_private_keys() -> Set[str]:
     key = re.compile(r"_[a-z][a-z0-9_]*=?$")
     keys: Set[str] = set()
     for path in [*(root / "connectors").rglob("*.py"), root / "core" / "learner" / "learner.py"]:
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.JoinedStr) and node.values and isinstance(node.values[0], ast.Constant):
-                node = node.values[0]
-            if isinstance(node, ast.Constant) and isinstance(node.value, str) and key.match(node.value):
-                keys.add(node.value)
+        # An f-string's text parts are Constant nodes of their own: walk reaches them.
+        keys.update(node.value for node in ast.walk(ast.parse(path.read_text()))
+                    if isinstance(node, ast.Constant) and isinstance(node.value, str)
+                    and key.match(node.value))
     return keys
 
 
@@ -164,7 +163,6 @@ def private_rllib_keys_used(paths=None) -> List[str]:
     found: List[str] = []
     for path in paths or _package_files():
         rel = path.name if PACKAGE not in path.parents else path.relative_to(PACKAGE.parent)
-        # An f-string's text parts are Constant nodes too: each one is seen once.
         hits = sorted({(node.lineno, node.value) for node in ast.walk(ast.parse(path.read_text()))
                        if isinstance(node, ast.Constant) and isinstance(node.value, str)
                        and node.value in keys})
